@@ -1,0 +1,204 @@
+"""Byte streams under the readers and writers: files, stdin/stdout, pipes.
+
+Readers need to peek at the first bytes of a stream (format detection by
+magic bytes) without seeking, because stdin may be a pipe. ``ByteSource``
+keeps the peeked prefix and then reads straight into caller-provided
+buffers (``readinto``), so a frame payload goes from the kernel into its
+numpy array with no intermediate copy.
+
+Pipes: Linux's default 64 KiB pipe buffer caps two Python processes at
+~900 MPixel-frames/s; enlarging it with ``F_SETPIPE_SZ`` (up to
+``/proc/sys/fs/pipe-max-size``, 1 MiB by default) roughly triples that, so
+both ends of our streams ask for it where the OS allows.
+"""
+
+from __future__ import annotations
+
+import io
+import os
+import stat
+import sys
+from typing import BinaryIO
+
+from .errors import TruncatedError, UserError
+
+F_SETPIPE_SZ = 1031  # Linux fcntl command (not exported by Python's fcntl on all versions)
+PIPE_SIZE = 1 << 20
+
+
+def enlarge_pipe(fd: int, size: int = PIPE_SIZE) -> int | None:
+    """Grow the kernel buffer of pipe ``fd`` to ``size`` bytes (or the
+    system maximum). Returns the new size, or None where not possible."""
+    try:
+        if not stat.S_ISFIFO(os.fstat(fd).st_mode):
+            return None
+        import fcntl
+
+        try:
+            limit = int(open("/proc/sys/fs/pipe-max-size").read())
+        except (OSError, ValueError):
+            limit = size
+        return fcntl.fcntl(fd, getattr(fcntl, "F_SETPIPE_SZ", F_SETPIPE_SZ), min(size, limit))
+    except (OSError, ImportError, AttributeError, ValueError):
+        return None
+
+
+def is_stdio(path) -> bool:
+    return path is None or path == "-"
+
+
+class ByteSource:
+    """A readable byte stream with a peekable prefix.
+
+    ``name`` is what error messages call it ("stdin" or the path).
+    """
+
+    def __init__(self, raw: BinaryIO, name: str, owns: bool):
+        self._raw = raw
+        self.name = name
+        self._owns = owns
+        self._prefix = b""
+        self.offset = 0  # bytes consumed so far (for error messages)
+        self.seekable_path: str | None = None
+
+    @classmethod
+    def open(cls, path) -> ByteSource:
+        if is_stdio(path):
+            fd = sys.stdin.fileno() if sys.stdin is not None else None
+            if fd is None:
+                raise UserError("no standard input to read from")
+            enlarge_pipe(fd)
+            # An unbuffered FileIO: readinto() goes straight to the kernel.
+            raw = io.FileIO(fd, "rb", closefd=False)
+            return cls(raw, "stdin", owns=False)
+        try:
+            raw = open(path, "rb", buffering=0)
+        except FileNotFoundError:
+            raise UserError(f"{path}: no such file") from None
+        except IsADirectoryError:
+            raise UserError(f"{path}: is a directory") from None
+        except OSError as exc:
+            raise UserError(f"{path}: cannot open ({exc.strerror})") from None
+        src = cls(raw, str(path), owns=True)
+        src.seekable_path = str(path)
+        return src
+
+    def peek(self, n: int) -> bytes:
+        """Up to ``n`` bytes from the current position, not consumed
+        (fewer only at end of stream)."""
+        while len(self._prefix) < n:
+            chunk = self._raw.read(n - len(self._prefix))
+            if not chunk:
+                break
+            self._prefix += chunk
+        return self._prefix[:n]
+
+    def readinto(self, buf) -> int:
+        """Fill ``buf`` completely; returns bytes read (< len only at EOF)."""
+        mv = memoryview(buf).cast("B")
+        n = len(mv)
+        got = 0
+        if self._prefix:
+            k = min(n, len(self._prefix))
+            mv[:k] = self._prefix[:k]
+            self._prefix = self._prefix[k:]
+            got = k
+        while got < n:
+            try:
+                r = self._raw.readinto(mv[got:])
+            except InterruptedError:  # pragma: no cover - PEP 475 retries already
+                continue
+            if not r:
+                break
+            got += r
+        self.offset += got
+        return got
+
+    def read(self, n: int) -> bytes:
+        """Read up to ``n`` bytes (fewer only at EOF)."""
+        buf = bytearray(n)
+        got = self.readinto(buf)
+        return bytes(buf[:got])
+
+    def read_exact(self, n: int, what: str) -> bytes:
+        """Read exactly ``n`` bytes or raise :class:`TruncatedError`."""
+        data = self.read(n)
+        if len(data) != n:
+            raise TruncatedError(f"{self.name}: input ends inside {what} ({len(data)} of {n} bytes)")
+        return data
+
+    def readinto_exact(self, buf, what: str) -> None:
+        n = memoryview(buf).nbytes
+        got = self.readinto(buf)
+        if got != n:
+            raise TruncatedError(f"{self.name}: input ends inside {what} ({got} of {n} bytes)")
+
+    def readline(self, limit: int, what: str) -> bytes:
+        """Read up to and including ``\\n``; raise if none within ``limit``."""
+        out = bytearray()
+        while True:
+            c = self.peek(1)
+            if not c:
+                raise TruncatedError(f"{self.name}: input ends inside {what}")
+            k = min(limit + 1 - len(out), 4096)
+            chunk = self.peek(k)
+            nl = chunk.find(b"\n")
+            if nl >= 0:
+                out += self.read(nl + 1)
+                return bytes(out)
+            out += self.read(len(chunk))
+            if len(out) > limit:
+                from .errors import FormatError
+
+                raise FormatError(f"{self.name}: {what} is longer than {limit} bytes")
+
+    def at_eof(self) -> bool:
+        return not self.peek(1)
+
+    def close(self) -> None:
+        if self._owns:
+            self._raw.close()
+
+
+class ByteSink:
+    """A writable byte stream: a file (written atomically: to a temporary
+    name, renamed on a clean close) or stdout."""
+
+    def __init__(self, path):
+        self.name = "stdout" if is_stdio(path) else str(path)
+        self._final = None
+        if is_stdio(path):
+            fd = sys.stdout.fileno()
+            enlarge_pipe(fd)
+            sys.stdout.flush()
+            self._f = io.FileIO(fd, "wb", closefd=False)
+            self._owns = False
+        else:
+            path = str(path)
+            self._final = path
+            tmp = os.path.join(os.path.dirname(path) or ".", f".{os.path.basename(path)}.part{os.getpid()}")
+            try:
+                self._f = open(tmp, "wb", buffering=0)
+            except OSError as exc:
+                raise UserError(f"{path}: cannot write ({exc.strerror})") from None
+            self._tmp = tmp
+            self._owns = True
+
+    def write(self, data) -> None:
+        mv = memoryview(data).cast("B")
+        while mv:
+            n = self._f.write(mv)
+            if n is None:  # pragma: no cover - non-blocking fd
+                continue
+            mv = mv[n:]
+
+    def flush(self) -> None:
+        pass  # unbuffered
+
+    def close(self, ok: bool = True) -> None:
+        """Finish the stream. For files, ``ok=False`` still keeps what was
+        written (frames already produced are never lost) under the final
+        name."""
+        if self._owns:
+            self._f.close()
+            os.replace(self._tmp, self._final)
