@@ -119,10 +119,18 @@ class FrameWriter:
         raise NotImplementedError
 
     def close(self) -> None:
-        pass
+        """Finish the output (end record, container index...)."""
+
+    def abort(self) -> None:
+        """Close after an error: keep every frame written so far but mark
+        the output incomplete where the format can (default: close)."""
+        self.close()
 
     def __enter__(self):
         return self
 
     def __exit__(self, exc_type, *exc) -> None:
-        self.close()
+        if exc_type is None or issubclass(exc_type, KeyboardInterrupt):
+            self.close()
+        else:
+            self.abort()

@@ -169,3 +169,10 @@ class Writer(FrameWriter):
             self._sink.write(_END.pack(b"TEND", 0, self.frames_written))
         finally:
             self._sink.close()
+
+    def abort(self):
+        """Close without the end record: readers deliver every frame, then
+        report the stream as truncated."""
+        if not self._closed:
+            self._closed = True
+            self._sink.close()

@@ -1,0 +1,244 @@
+"""The native .tvf stream: exact round trips, an independent byte-level
+reader written from docs/FORMAT.md, and fuzzed truncation/corruption."""
+
+from __future__ import annotations
+
+import io
+import json
+import struct
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from tvtools.frames import (
+    Frame,
+    FrameMeta,
+    StreamHeader,
+    UserError,
+    open_reader,
+    open_writer,
+    read_all,
+)
+from tvtools.frames.errors import FormatError, TimestampError, TruncatedError
+from tvtools.frames.native import Reader
+from tvtools.frames.registry import Input
+from tvtools.frames.streams import ByteSource
+
+LAYOUTS = {1: ["mono", "bayer_rggb", "bayer_bggr", "bayer_grbg", "bayer_gbrg"], 3: ["rgb"]}
+
+
+def make_frames(dtype, channels, n=4, h=6, w=8, seed=0):
+    rng = np.random.default_rng(seed)
+    shape = (n, h, w) if channels == 1 else (n, h, w, channels)
+    if dtype == "float32":
+        return rng.normal(size=shape).astype(np.float32)
+    top = np.iinfo(dtype).max
+    return rng.integers(0, top, size=shape, endpoint=True).astype(dtype)
+
+
+def metas(n):
+    return [
+        FrameMeta(index=i, t_start=i / 3.0, t_end=i / 3.0 + 1e-3 * (i + 1), gain=1.5 + i, camera_id=i % 2,
+                  tags={"code": "0101"[: i + 1], "t_center": i / 7.0, "list": [1, 2.5, "x"]})
+        for i in range(n)
+    ]
+
+
+def write_stream(path, header, frames, ms):
+    with open_writer(path, header) as w:
+        for f, m in zip(frames, ms, strict=True):
+            w.write(Frame(f, m))
+
+
+@pytest.mark.parametrize("dtype", ["uint8", "uint16", "float32"])
+@pytest.mark.parametrize("channels,layout", [(c, lay) for c, ls in LAYOUTS.items() for lay in ls])
+def test_round_trip_exact(tmp_path, dtype, channels, layout):
+    frames = make_frames(dtype, channels)
+    ms = [m.copy(camera_id=0) for m in metas(len(frames))]
+    h = StreamHeader.for_array(frames[0], layout=layout, fps=3.0, black_level=12.0,
+                               metadata={"history": [{"tool": "test", "params": {"a": 1}}], "note": "é"})
+    p = tmp_path / "x.tvf"
+    write_stream(p, h, frames, ms)
+    h2, got, ms2 = read_all(p)
+    assert h2 == h
+    assert got.dtype == frames.dtype and np.array_equal(got, frames)
+    assert ms2 == ms
+
+
+def independent_read(data: bytes):
+    """A reader written from docs/FORMAT.md alone, with struct and json."""
+    assert data[:8] == b"\x89TVF\r\n\x1a\n"
+    major, minor, hlen = struct.unpack_from("<HHI", data, 8)
+    pos = 16
+    header = json.loads(data[pos:pos + hlen])
+    pos += hlen
+    dt = np.dtype(header["dtype"]).newbyteorder("<")
+    shape = (header["height"], header["width"]) + ((header["channels"],) if header["channels"] > 1 else ())
+    frames, ms = [], []
+    while True:
+        tag = data[pos:pos + 4]
+        if tag == b"TEND":
+            (count,) = struct.unpack_from("<Q", data, pos + 8)
+            assert count == len(frames) and pos + 16 == len(data)
+            return header, frames, ms
+        assert tag == b"FRAM"
+        tlen, plen, index, t0, t1, gain, cam, flags = struct.unpack_from("<IQqdddiI", data, pos + 4)
+        pos += 56
+        tags = json.loads(data[pos:pos + tlen]) if tlen else {}
+        pos += tlen
+        frames.append(np.frombuffer(data, dt, count=int(np.prod(shape)), offset=pos).reshape(shape))
+        pos += plen
+        ms.append(dict(index=index, t_start=t0, t_end=t1, gain=gain, camera_id=cam, tags=tags))
+
+
+def test_bytes_match_documented_layout(tmp_path):
+    frames = make_frames("uint16", 3, n=3)
+    ms = metas(3)
+    h = StreamHeader.for_array(frames[0], fps=3.0)
+    p = tmp_path / "x.tvf"
+    write_stream(p, h, frames, ms)
+    header, got, ms2 = independent_read(p.read_bytes())
+    assert header["width"] == 8 and header["height"] == 6 and header["layout"] == "rgb"
+    assert all(np.array_equal(a, b) for a, b in zip(got, frames, strict=True))
+    assert [m.to_dict() for m in ms] == ms2
+
+
+def _reader(data: bytes, **kw):
+    src = ByteSource(io.BytesIO(data), "test", owns=True)
+    return Reader(Input(name="test", stream=src), **kw)
+
+
+def _valid_stream(n=3):
+    frames = make_frames("uint8", 1, n=n, h=4, w=4)
+    buf = io.BytesIO()
+    h = StreamHeader.for_array(frames[0], fps=10.0)
+    from tvtools.frames.native import _END, _REC, _json_dumps, encode_header
+
+    buf.write(encode_header(h))
+    for i, f in enumerate(frames):
+        tags = _json_dumps({"k": i})
+        buf.write(_REC.pack(b"FRAM", len(tags), f.nbytes, i, i / 10, i / 10 + 0.05, 1.0, 0, 0) + tags + f.tobytes())
+    buf.write(_END.pack(b"TEND", 0, n))
+    return buf.getvalue(), frames
+
+
+def _read_all_or_error(data):
+    try:
+        r = _reader(data)
+        got = [f.data.copy() for f in r]
+        return got, None
+    except UserError as exc:
+        return None, exc
+
+
+def test_truncation_at_every_byte_is_reported():
+    data, frames = _valid_stream()
+    got, err = _read_all_or_error(data)
+    assert err is None and len(got) == len(frames)
+    for cut in range(len(data)):
+        got, err = _read_all_or_error(data[:cut])
+        assert isinstance(err, FormatError), f"cut at {cut} gave no error"
+
+
+@settings(max_examples=300, deadline=2000, suppress_health_check=[HealthCheck.too_slow])
+@given(st.data())
+def test_corruption_gives_clean_error_or_exact_frames(data):
+    raw, frames = _valid_stream()
+    b = bytearray(raw)
+    for _ in range(data.draw(st.integers(1, 4))):
+        kind = data.draw(st.sampled_from(["flip", "insert", "delete", "truncate"]))
+        pos = data.draw(st.integers(0, max(len(b) - 1, 0)))
+        if kind == "flip" and b:
+            b[pos] ^= data.draw(st.integers(1, 255))
+        elif kind == "insert":
+            b[pos:pos] = data.draw(st.binary(min_size=1, max_size=8))
+        elif kind == "delete" and b:
+            del b[pos:pos + data.draw(st.integers(1, 8))]
+        elif kind == "truncate":
+            del b[pos:]
+    try:
+        r = _reader(bytes(b))
+        got = [f for f in r]
+    except UserError:
+        return  # the clean error
+    # No error: then the stream must be exactly a valid one. Corruption of
+    # payload bytes or metadata values cannot be detected (no checksum), but
+    # the frame count and sizes must be right.
+    assert len(got) == len(frames)
+    assert all(f.data.shape == frames[0].shape for f in got)
+
+
+def test_absurd_header_refused_before_allocation():
+    from tvtools.frames.native import _PRE, MAGIC
+
+    body = json.dumps({"width": 100000, "height": 100000, "dtype": "uint8"}).encode()
+    with pytest.raises(FormatError, match="outside|GiB"):
+        _reader(_PRE.pack(MAGIC, 1, 0, len(body)) + body)
+    body = json.dumps({"width": 60000, "height": 60000, "channels": 3, "layout": "rgb", "dtype": "float32"}).encode()
+    with pytest.raises(FormatError, match="GiB"):
+        _reader(_PRE.pack(MAGIC, 1, 0, len(body)) + body)
+    with pytest.raises(FormatError, match="header length"):
+        _reader(_PRE.pack(MAGIC, 1, 0, 1 << 30))
+
+
+def test_nan_policy_and_timestamps(tmp_path):
+    frames = make_frames("float32", 1, n=3)
+    frames[1, 2, 3] = np.nan
+    frames[1, 0, 0] = np.inf
+    h = StreamHeader.for_array(frames[0])
+    p = tmp_path / "n.tvf"
+    write_stream(p, h, frames, [FrameMeta.regular(i, 10.0) for i in range(3)])
+    with pytest.raises(UserError, match="frame 1 holds 2 NaN/Inf"):
+        read_all(p)
+    _, got, _ = read_all(p, nonfinite="keep")
+    assert np.isnan(got[1, 2, 3]) and np.isinf(got[1, 0, 0])
+    _, got, _ = read_all(p, nonfinite="zero")
+    assert got[1, 2, 3] == 0 and got[1, 0, 0] == 0 and np.isfinite(got).all()
+
+    ms = [FrameMeta.regular(i, 10.0) for i in range(3)]
+    ms[2] = ms[2].copy(t_start=ms[0].t_start)
+    write_stream(p, h, np.nan_to_num(frames), ms)
+    with pytest.raises(TimestampError, match="frame 2"):
+        read_all(p)
+    ms = [FrameMeta.regular(i, 10.0) for i in range(3)]
+    ms[1] = ms[1].copy(t_end=ms[1].t_start - 1e-3)
+    write_stream(p, h, np.nan_to_num(frames), ms)
+    with pytest.raises(TimestampError, match="end before start"):
+        read_all(p)
+    # several cameras share time windows: increasing per camera id is enough
+    ms = [FrameMeta(index=i, t_start=0.1 * (i // 2), t_end=0.1 * (i // 2) + 0.05, camera_id=i % 2) for i in range(4)]
+    write_stream(p, h, np.nan_to_num(make_frames("float32", 1, n=4)), ms)
+    assert len(read_all(p)[1]) == 4
+
+
+def test_preallocated_buffer_and_mismatch(tmp_path):
+    frames = make_frames("uint16", 1, n=3)
+    h = StreamHeader.for_array(frames[0], fps=3.0)
+    p = tmp_path / "b.tvf"
+    write_stream(p, h, frames, [FrameMeta.regular(i, 3.0) for i in range(3)])
+    buf = h.empty_frame()
+    with open_reader(p) as r:
+        for i in range(3):
+            f = r.read(out=buf)
+            assert f.data is buf and np.array_equal(buf, frames[i])
+        assert r.read(out=buf) is None
+    with open_writer(tmp_path / "c.tvf", h) as w, pytest.raises(UserError, match="does not match"):
+        w.write(Frame(frames[0].astype(np.uint8), FrameMeta()))
+
+
+def test_abort_leaves_frames_and_reports_truncation(tmp_path):
+    frames = make_frames("uint8", 1, n=3)
+    h = StreamHeader.for_array(frames[0], fps=3.0)
+    p = tmp_path / "a.tvf"
+    w = open_writer(p, h)
+    for i in range(2):
+        w.write(Frame(frames[i], FrameMeta.regular(i, 3.0)))
+    w.abort()
+    got = []
+    with pytest.raises(TruncatedError, match="after 2 frames without its end record"):
+        with open_reader(p) as r:
+            for f in r:
+                got.append(f.data.copy())
+    assert len(got) == 2 and np.array_equal(got[1], frames[1])
