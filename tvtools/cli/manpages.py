@@ -18,7 +18,7 @@ COMMANDS = {
     "tv-convert": "tvtools.convert",
 }
 
-_OPT = re.compile(r"\\-\\-([a-z0-9][a-z0-9-]*)")
+_OPT = re.compile(r"(?<![\w-])--([a-z0-9][a-z0-9-]*)")
 
 
 def command_options(module: str) -> set[str]:
@@ -33,7 +33,10 @@ def command_options(module: str) -> set[str]:
 
 
 def page_options(path: pathlib.Path) -> set[str]:
-    return set(_OPT.findall(path.read_text()))
+    """Long options named in the page's OPTIONS section."""
+    text = path.read_text().replace("\\-", "-")
+    m = re.search(r"^\.SH OPTIONS\s*$(.*?)(?=^\.SH )", text, re.M | re.S)
+    return set(_OPT.findall(m.group(1) if m else ""))
 
 
 def check(man_dir: pathlib.Path) -> list[str]:
