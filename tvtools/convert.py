@@ -54,6 +54,7 @@ class Options:
     exposure: float | None
     nonfinite: str
     quiet: bool
+    y4m_meta: bool = False
 
 
 class Converter:
@@ -144,7 +145,8 @@ def run_convert(o: Options) -> None:
         if r.n_frames is not None:
             end = r.n_frames if stop is None else min(stop, r.n_frames)
             total = max(0, (end - start + step - 1) // step)
-        with output_stream(o.output, conv.header, format=o.format) as w, Progress(total, quiet=o.quiet) as prog:
+        wopts = {"tvmeta": True} if o.y4m_meta else {}
+        with output_stream(o.output, conv.header, format=o.format, **wopts) as w, Progress(total, quiet=o.quiet) as prog:
             pos = -1
             while True:
                 if stop is not None and pos + 1 >= stop:
@@ -190,9 +192,12 @@ def run_convert(o: Options) -> None:
 @click.option("--exposure", default=None, metavar="DURATION", help="Set every frame's exposure (e.g. 1.9ms).")
 @click.option("--nonfinite", type=click.Choice(["error", "keep", "zero"]), default="error", show_default=True,
               help="NaN/Inf samples in float input: refuse, pass through, or replace by 0.")
+@click.option("--y4m-meta", is_flag=True,
+              help="y4m output: carry the whole header and per-frame metadata in X parameters "
+                   "(exact for tvtools readers; ffmpeg refuses such streams).")
 @common_options
 def cli(input_, output, format_, input_format, frames, crop, black_level, demosaic, dtype, scale, gamma, fps,
-        exposure, nonfinite, quiet, debug):
+        exposure, nonfinite, y4m_meta, quiet, debug):
     """Convert frames between formats (tvf, y4m, npz, video, image
     sequences, RAW stills, Photron recordings), with display helpers."""
     if fps is not None and not fps > 0:
@@ -204,7 +209,8 @@ def cli(input_, output, format_, input_format, frames, crop, black_level, demosa
             raise UserError(f"--black-level must be auto or a number, got {black_level!r}") from None
     run_convert(Options(input=input_, output=output, format=format_, input_format=input_format, frames=frames,
                         crop=crop, black_level=black_level, demosaic=demosaic, dtype=dtype, scale=scale,
-                        gamma=gamma, fps=fps, exposure=parse_duration(exposure), nonfinite=nonfinite, quiet=quiet))
+                        gamma=gamma, fps=fps, exposure=parse_duration(exposure), nonfinite=nonfinite, quiet=quiet,
+                        y4m_meta=y4m_meta))
 
 
 main = entry_point(cli, "tv-convert")
