@@ -145,7 +145,13 @@ def run_convert(o: Options) -> None:
         if r.n_frames is not None:
             end = r.n_frames if stop is None else min(stop, r.n_frames)
             total = max(0, (end - start + step - 1) // step)
-        wopts = {"tvmeta": True} if o.y4m_meta else {}
+        wopts = {}
+        if o.y4m_meta:
+            from tvtools.frames.registry import output_format
+
+            if output_format(o.output, o.format).name != "y4m":
+                raise UserError("--y4m-meta applies to y4m output only")
+            wopts["tvmeta"] = True
         with output_stream(o.output, conv.header, format=o.format, **wopts) as w, Progress(total, quiet=o.quiet) as prog:
             pos = -1
             while True:

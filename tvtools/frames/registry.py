@@ -139,7 +139,7 @@ def expand_paths(source) -> list[str] | None:
     if is_stdio(s):
         return None
     if os.path.isdir(s):
-        names = [os.path.join(s, n) for n in os.listdir(s) if not n.startswith(".")]
+        names = [os.path.join(s, n) for n in os.listdir(s) if not n.startswith(".") and not n.endswith(".tvmeta.json")]
         files = sorted((p for p in names if os.path.isfile(p)), key=natural_key)
         if not files:
             raise UserError(f"{s}: folder holds no files")
@@ -157,7 +157,7 @@ def expand_paths(source) -> list[str] | None:
             raise UserError(f"{s}: no files match the pattern")
         return files
     if any(c in s for c in "*?[") and not os.path.exists(s):
-        files = sorted(glob.glob(s), key=natural_key)
+        files = sorted((p for p in glob.glob(s) if not p.endswith(".tvmeta.json")), key=natural_key)
         if not files:
             raise UserError(f"{s}: no files match the pattern")
         return files
@@ -247,6 +247,10 @@ def output_format(dest, format: str | None) -> FormatSpec:
 def open_writer(dest, header, format: str | None = None, **options):
     """Open a writer for ``dest`` (``"-"``: stdout) with stream ``header``."""
     spec = output_format(dest, format)
+    if format and spec.name == "images":
+        options.setdefault("format", format)
+    elif format and spec.name == "video" and get_format(format).name == "video" and format != "video":
+        options.setdefault("container", format.lower().lstrip("."))
     writer = spec.load().Writer(dest, header, **options)
     writer.format_name = spec.name
     return writer

@@ -35,7 +35,8 @@ def enlarge_pipe(fd: int, size: int = PIPE_SIZE) -> int | None:
         import fcntl
 
         try:
-            limit = int(open("/proc/sys/fs/pipe-max-size").read())
+            with open("/proc/sys/fs/pipe-max-size") as f:
+                limit = int(f.read())
         except (OSError, ValueError):
             limit = size
         return fcntl.fcntl(fd, getattr(fcntl, "F_SETPIPE_SZ", F_SETPIPE_SZ), min(size, limit))
