@@ -50,7 +50,7 @@ def role_write(fmt: str, dtype: str, n: int, pipe: str) -> None:
             w.write(Frame(frame, FrameMeta.regular(i, 1000.0)))
 
 
-def role_read(fmt: str, dtype: str, pipe: str) -> None:
+def role_read(fmt: str, dtype: str, pipe: str, reuse: bool = False) -> None:
     import numpy as np
 
     count, t_first = 0, None
@@ -78,7 +78,8 @@ def role_read(fmt: str, dtype: str, pipe: str) -> None:
         from tvtools.frames import open_reader
 
         with open_reader("-") as r:
-            for _ in r:
+            buf = r.header.empty_frame() if reuse else None
+            while r.read(out=buf) is not None:
                 count += 1
                 if t_first is None:
                     t_first = time.perf_counter()
@@ -88,9 +89,12 @@ def role_read(fmt: str, dtype: str, pipe: str) -> None:
 
 def run_pair(fmt: str, dtype: str, n: int, pipe: str) -> float:
     me = os.path.abspath(__file__)
+    reuse = fmt.endswith("+buf")
+    fmt = fmt.removesuffix("+buf")
     w = subprocess.Popen([sys.executable, me, "--role", "write", "--fmt", fmt, "--dtype", dtype,
                           "--frames", str(n), "--pipe", pipe], stdout=subprocess.PIPE)
-    r = subprocess.run([sys.executable, me, "--role", "read", "--fmt", fmt, "--dtype", dtype, "--pipe", pipe],
+    r = subprocess.run([sys.executable, me, "--role", "read", "--fmt", fmt, "--dtype", dtype, "--pipe", pipe]
+                       + (["--reuse"] if reuse else []),
                        stdin=w.stdout, capture_output=True, text=True, check=True)
     w.stdout.close()
     w.wait()
@@ -108,20 +112,22 @@ def main() -> None:
     ap.add_argument("--pipe", default="big")
     ap.add_argument("--frames", type=int, default=2000)
     ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--reuse", action="store_true", help=argparse.SUPPRESS)
     a = ap.parse_args()
     if a.role == "write":
         return role_write(a.fmt, a.dtype, a.frames, a.pipe)
     if a.role == "read":
-        return role_read(a.fmt, a.dtype, a.pipe)
+        return role_read(a.fmt, a.dtype, a.pipe, a.reuse)
 
     print(f"# bench/io.py: {W}x{H} frames, {a.frames} per run, median of {a.repeat}; "
           f"{platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}")
-    print(f"{'dtype':7} {'path':22} {'frames/s':>9} {'MB/s':>8} {'vs raw (1 MiB pipe)':>20}")
+    print(f"{'dtype':7} {'path':26} {'frames/s':>9} {'MB/s':>8} {'vs raw (1 MiB pipe)':>20}")
     results = {}
     for dtype in ("uint8", "uint16"):
         fsize = W * H * (1 if dtype == "uint8" else 2)
         rows = [("raw", "small", "raw copy, 64 KiB pipe"), ("raw", "big", "raw copy, 1 MiB pipe"),
-                ("tvf", "big", "tvf"), ("y4m", "big", "y4m")]
+                ("tvf", "big", "tvf, new array per frame"), ("tvf+buf", "big", "tvf, read(out=buf)"),
+                ("y4m", "big", "y4m, new array per frame"), ("y4m+buf", "big", "y4m, read(out=buf)")]
         for fmt, pipe, label in rows:
             runs = []
             for _ in range(a.repeat):
@@ -130,8 +136,8 @@ def main() -> None:
             fps = statistics.median(runs)
             results[(dtype, fmt, pipe)] = fps
             base = results.get((dtype, "raw", "big"))
-            ratio = f"{100 * fps / base:.0f} %" if base and fmt != "raw" else ""
-            print(f"{dtype:7} {label:22} {fps:9.0f} {fps * fsize / 1e6:8.0f} {ratio:>20}", flush=True)
+            ratio = f"{100 * fps / base:.0f} %" if base and not fmt.startswith("raw") else ""
+            print(f"{dtype:7} {label:26} {fps:9.0f} {fps * fsize / 1e6:8.0f} {ratio:>20}", flush=True)
 
 
 if __name__ == "__main__":

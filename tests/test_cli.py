@@ -68,7 +68,7 @@ def assert_one_line_error(r, *words):
 
 
 def test_help_version_and_examples(tv):
-    for name in ("tv-info", "tv-convert"):
+    for name in ("tv-info", "tv-convert", "tv-capture"):
         r = run([tv(name), "--help"])
         assert r.returncode == 0 and b"Examples:" in r.stdout and r.stderr == b""
         r = run([tv(name), "--version"])
@@ -76,7 +76,7 @@ def test_help_version_and_examples(tv):
 
 
 def test_not_implemented_tools_say_so(tv):
-    for name in ("tv-capture", "tv-prefilter", "tv-fourier", "tv-codedsr", "tv-aeiflow", "tv-smear"):
+    for name in ("tv-smear",):
         r = run([tv(name)])
         assert_one_line_error(r, "not implemented yet")
 
@@ -235,7 +235,7 @@ def test_retime_and_exposure(tv, tmp_path):
 
 def test_startup_is_lazy():
     """--help must not import numba or imageio-ffmpeg (the 0.3 s budget)."""
-    code = ("import sys; from tvtools import convert, info; "
+    code = ("import sys; from tvtools import convert, info; import tvtools.capture.cli; "
             "print(sorted(m for m in ('numba', 'imageio_ffmpeg', 'imageio', 'scipy', 'rawpy') if m in sys.modules))")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert r.stdout.strip() == "[]"

@@ -16,6 +16,7 @@ import sys
 COMMANDS = {
     "tv-info": "tvtools.info",
     "tv-convert": "tvtools.convert",
+    "tv-capture": "tvtools.capture.cli",
 }
 
 _OPT = re.compile(r"(?<![\w-])--([a-z0-9][a-z0-9-]*)")

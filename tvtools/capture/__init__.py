@@ -1,0 +1,1 @@
+"""tv-capture: the command over the driver library (``tvtools.drivers``)."""
