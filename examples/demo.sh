@@ -25,7 +25,15 @@ tv-convert -i "$out/grating.npz" --dtype uint8 --gamma srgb -o "$out/grating.mp4
 tv-convert -i "$out/grating.npz" --frames 0:4 -o "$out/grating_png/frame_%03d.png"
 tv-convert -i "$out/grating.npz" -o - --format y4m \
     | "$ffmpeg" -loglevel error -f yuv4mpegpipe -i - -f yuv4mpegpipe -strict -1 - \
-    | tv-info - | head -n 4
+    | tv-info - > "$out/grating.ffmpeg-roundtrip.txt"
+head -n 4 "$out/grating.ffmpeg-roundtrip.txt"
+
+echo
+echo "4. the synthetic camera: 001's square scene under alternate short/long exposures (Flea2 timing)"
+tv-capture --scene square --program alternate --short 6.02ms --long 39.65ms --gaps 27.31ms,0.48ms \
+    --frames 6 --read-noise 0.002 -o "$out/square_alternate.tvf"
+tv-info --frames --no-stats "$out/square_alternate.tvf" | tee "$out/square_alternate.frames.txt" | sed -n '5,10p'
+tv-convert -i "$out/square_alternate.tvf" --frames 0:2 --dtype uint8 --gamma srgb -o "$out/square_png/frame_%d.png"
 
 cat > "$out/README.md" <<EOT
 # tvtools demo
@@ -33,6 +41,7 @@ cat > "$out/README.md" <<EOT
 - \`testsrc2.tvf\`: 120 frames of ffmpeg's testsrc2 through a y4m pipe into the native stream; \`testsrc2.info.txt\` is what tv-info says of it.
 - \`grating.npz\`: a 500 fps, 1.9 ms exposure, 16-bit moving grating made with numpy; \`grating.frames.txt\` lists every frame's exposure window.
 - \`grating.mp4\`: the same clip, sRGB-encoded for viewing; \`grating_png/\`: its first four frames as 16-bit PNG.
+- \`square_alternate.tvf\`: six frames of 001's square scene from tv-capture's synthetic camera, alternating 6.02 ms and 39.65 ms exposures with gain compensation; \`square_png/frame_0.png\` is a short frame, \`frame_1.png\` a long, motion-blurred one.
 EOT
 echo
 echo "Results are in $out/ (start with $out/README.md)."
