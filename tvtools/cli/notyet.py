@@ -8,7 +8,6 @@ from __future__ import annotations
 import sys
 
 _TOOLS = {
-    "capture": "capture from cameras (synthetic, replay, ffmpeg devices, GenICam)",
     "prefilter": "temporal pre-filtering of high-speed video with overlapping kernels",
     "fourier": "per-pixel sliding temporal DFT: band power, dominant frequency, editing",
     "codedsr": "optimal coded sampling for temporal super-resolution",
@@ -20,10 +19,6 @@ _TOOLS = {
 def _not_yet(name: str) -> None:
     sys.stderr.write(f"tv-{name}: not implemented yet ({_TOOLS[name]})\n")
     sys.exit(2)
-
-
-def capture() -> None:
-    _not_yet("capture")
 
 
 def prefilter() -> None:
