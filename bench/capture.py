@@ -40,7 +40,7 @@ def main() -> None:
         for w, h in sizes:
             scene = get_scene(name, width=w, height=h)
             for exp in (0.5e-3, 20e-3):
-                t0s = [0.1 + i * 0.04 for i in range(a.frames)]
+                t0s = [1.5 + i * 0.04 for i in range(a.frames)]  # the fan holds 20 rev/s here
                 t = time.perf_counter()
                 ours, infos = [], []
                 for t0 in t0s:
