@@ -8,7 +8,9 @@ enlarged to 1 MiB (F_SETPIPE_SZ, what our readers and writers do). Each
 figure is frames/s in steady state (first to last frame, timed by the
 reader), the median of ``--repeat`` runs, all in this one run; the ratio
 column is ours over the raw copy with the same (enlarged) pipe. Goal:
->= 80 %.
+>= 80 %. The last column, CPU time per frame of both processes together
+(interpreter start-up included), is the figure that stays meaningful when
+other jobs share the cores and the wall-clock rates drift.
 
     python bench/io.py [--frames 2000] [--repeat 3]
 """
@@ -87,8 +89,17 @@ def role_read(fmt: str, dtype: str, pipe: str, reuse: bool = False) -> None:
     print(f"{count} {elapsed}")
 
 
-def run_pair(fmt: str, dtype: str, n: int, pipe: str) -> float:
+def _children_cpu() -> float:
+    import resource
+
+    r = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return r.ru_utime + r.ru_stime
+
+
+def run_pair(fmt: str, dtype: str, n: int, pipe: str) -> tuple[float, float]:
+    """(frames/s, CPU seconds per frame of writer + reader together)."""
     me = os.path.abspath(__file__)
+    cpu0 = _children_cpu()
     reuse = fmt.endswith("+buf")
     fmt = fmt.removesuffix("+buf")
     w = subprocess.Popen([sys.executable, me, "--role", "write", "--fmt", fmt, "--dtype", dtype,
@@ -101,7 +112,8 @@ def run_pair(fmt: str, dtype: str, n: int, pipe: str) -> float:
     count, elapsed = r.stdout.split()
     if int(count) != n:
         raise SystemExit(f"{fmt}/{dtype}: reader got {count} of {n} frames")
-    return (int(count) - 1) / float(elapsed)
+    # CPU time includes both interpreters' start-up (~0.1 s each): measured, not subtracted
+    return (int(count) - 1) / float(elapsed), (_children_cpu() - cpu0) / n
 
 
 def main() -> None:
@@ -121,7 +133,7 @@ def main() -> None:
 
     print(f"# bench/io.py: {W}x{H} frames, {a.frames} per run, median of {a.repeat}; "
           f"{platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}")
-    print(f"{'dtype':7} {'path':26} {'frames/s':>9} {'MB/s':>8} {'vs raw (1 MiB pipe)':>20}")
+    print(f"{'dtype':7} {'path':26} {'frames/s':>9} {'MB/s':>8} {'vs raw (1 MiB pipe)':>20} {'CPU ms/frame':>13}")
     results = {}
     for dtype in ("uint8", "uint16"):
         fsize = W * H * (1 if dtype == "uint8" else 2)
@@ -129,15 +141,18 @@ def main() -> None:
                 ("tvf", "big", "tvf, new array per frame"), ("tvf+buf", "big", "tvf, read(out=buf)"),
                 ("y4m", "big", "y4m, new array per frame"), ("y4m+buf", "big", "y4m, read(out=buf)")]
         for fmt, pipe, label in rows:
-            runs = []
+            runs, cpus = [], []
             for _ in range(a.repeat):
                 n = a.frames if dtype == "uint8" else a.frames // 2
-                runs.append(run_pair(fmt, dtype, n, pipe))
+                fps, cpu = run_pair(fmt, dtype, n, pipe)
+                runs.append(fps)
+                cpus.append(cpu)
             fps = statistics.median(runs)
             results[(dtype, fmt, pipe)] = fps
             base = results.get((dtype, "raw", "big"))
             ratio = f"{100 * fps / base:.0f} %" if base and not fmt.startswith("raw") else ""
-            print(f"{dtype:7} {label:26} {fps:9.0f} {fps * fsize / 1e6:8.0f} {ratio:>20}", flush=True)
+            print(f"{dtype:7} {label:26} {fps:9.0f} {fps * fsize / 1e6:8.0f} {ratio:>20} "
+                  f"{1e3 * statistics.median(cpus):13.3f}", flush=True)
 
 
 if __name__ == "__main__":

@@ -99,7 +99,7 @@ class Continuous(Program):
         self.gain = gain
 
     def exposures(self, k):
-        t0 = k * self.cycle
+        t0 = k / self.fps  # correctly rounded for every k (k * (1 / fps) is not)
         return [Exposure(0, t0, t0 + self.exposure, ((t0, t0 + self.exposure),), self.gain)]
 
     def describe(self):

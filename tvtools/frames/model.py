@@ -296,9 +296,9 @@ class FrameMeta:
         """Metadata of frame ``index`` of a regular stream at ``fps`` whose
         exposure (seconds, default: the whole frame period) starts at
         ``index / fps``. With no rate, the index stands in for the time."""
-        period = 1.0 / fps if fps else 1.0
-        exp = period if exposure is None else exposure
-        t0 = index * period
+        # index / fps, not index * (1 / fps): correctly rounded for every index
+        t0 = index / fps if fps else float(index)
+        exp = (1.0 / fps if fps else 1.0) if exposure is None else exposure
         return cls(index=index, t_start=t0, t_end=t0 + exp)
 
 
