@@ -176,14 +176,13 @@ def test_two_thousand_megapixel_frames_with_bounded_memory(tv):
     p.stdout.close()
     cons = subprocess.run([sys.executable, "-c", CONSUMER], stdin=conv.stdout, capture_output=True, timeout=300)
     conv.stdout.close()
-    assert conv.wait(timeout=60) == 0 and p.wait(timeout=60) == 0
+    _, status, usage = os.wait4(conv.pid, 0)  # this child's own peak memory
+    conv.returncode = os.waitstatus_to_exitcode(status)
+    assert conv.returncode == 0 and p.wait(timeout=60) == 0
     count, rss_kib = map(int, cons.stdout.split())
     assert count == n
     # 2000 MB went through; each process holds a few frames at most.
-    assert rss_kib < 200 * 1024
-    import resource
-
-    assert resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss < 200 * 1024
+    assert rss_kib < 200 * 1024 and usage.ru_maxrss < 200 * 1024
 
 
 def test_convert_display_helpers(tv, tmp_path):

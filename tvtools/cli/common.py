@@ -60,6 +60,8 @@ class _PipeClosed(Exception):
 
 
 def _guard_pipe(cmd: click.Command) -> None:
+    for sub in getattr(cmd, "commands", {}).values():  # groups: every subcommand too
+        _guard_pipe(sub)
     callback = cmd.callback
     if callback is None or getattr(callback, "_pipe_guarded", False):
         return
