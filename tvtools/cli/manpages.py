@@ -18,6 +18,7 @@ COMMANDS = {
     "tv-convert": "tvtools.convert",
     "tv-capture": "tvtools.capture.cli",
     "tv-codedsr": "tvtools.codedsr.cli",
+    "tv-prefilter": "tvtools.prefilter.cli",
 }
 
 _OPT = re.compile(r"(?<![\w-])--([a-z0-9][a-z0-9-]*)")

@@ -1,0 +1,356 @@
+"""tv-prefilter speed, beside ffmpeg tmix+fps and the raw pipe, in one run.
+
+Input (the same bytes for every contender): 1000x1024 (paper 000's 1 MPixel
+at 480-500 Hz) and 240x256 uint8 frames at 500 frames/s, made with numpy (a
+sinusoid moving 7.3 px per frame, 16 distinct frames cycled: scene rendering
+is far slower than the filter, so it cannot feed a throughput test), output
+60 frames/s with the Mitchell-Netravali kernel (4 output periods, ~33 taps).
+
+Rows (input frames/s; ratios in the last column):
+
+* raw pipe: a writer process os.write()s the frame bytes into a 1 MiB pipe,
+  a reader readinto()s them (what ``cat`` does): the ceiling of any tool
+  that reads frames through a pipe.
+* tv-prefilter end to end: a writer process emits the native .tvf stream
+  (with per-frame metadata) into ``tv-prefilter --rate 60 --kernel
+  mitchell``, output to /dev/null; rate from its own first-frame-to-last-
+  output timing (its stderr summary), and wall clock including start-up.
+* ffmpeg: the same frames as rawvideo through ``tmix=frames=33`` with the
+  Mitchell weights (sampled at the input frame centres) and ``fps=60``, to
+  the null muxer (ffmpeg mixes at every input frame, then drops 7 of 8).
+* kernel through the Python API, no pipe: ``Prefilter.push`` with frames
+  copied in, and with each frame already in the ring slot (what the CLI's
+  ``read(out=input_buffer())`` achieves).
+
+Then the time to the first output frame (process start to first frame on
+stdout; Numba cache warm and cold), the static-tile skip on the
+``static-mover`` scene (sim camera, 512x480, rendered once), and the check
+against ffmpeg tmix on a testsrc2 stream at an integer ratio.
+
+    python bench/prefilter_speed.py [--frames 1500] [--ffmpeg-frames 300] [--quick]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import re
+import subprocess
+import sys
+import tempfile
+import time
+
+import numpy as np
+
+ME = os.path.abspath(__file__)
+FPS, RATE = 500.0, 60.0
+
+
+def make_frames(w: int, h: int) -> list[np.ndarray]:
+    x = np.arange(w)
+    rows = [(127.5 + 100 * np.sin(2 * np.pi * (x - 7.3 * i) / 64)).astype(np.uint8) for i in range(16)]
+    return [np.ascontiguousarray(np.broadcast_to(r, (h, w))) for r in rows]
+
+
+def role_write(fmt: str, n: int, w: int, h: int) -> None:
+    frames = make_frames(w, h)
+    if fmt == "raw":
+        from tvtools.frames.streams import enlarge_pipe
+
+        enlarge_pipe(1)
+        fd = sys.stdout.fileno()
+        for i in range(n):
+            v = memoryview(frames[i % 16]).cast("B")
+            while v:
+                v = v[os.write(fd, v):]
+        return
+    from tvtools.frames import Frame, FrameMeta, StreamHeader, open_writer
+
+    hd = StreamHeader(width=w, height=h, dtype="uint8", fps=FPS)
+    with open_writer("-", hd) as wr:
+        for i in range(n):
+            wr.write(Frame(frames[i % 16], FrameMeta.regular(i, FPS)))
+
+
+def role_read_raw(w: int, h: int) -> None:
+    from tvtools.frames.streams import enlarge_pipe
+
+    enlarge_pipe(0)
+    buf = bytearray(w * h)
+    mv = memoryview(buf)
+    f = os.fdopen(0, "rb", buffering=0, closefd=False)
+    count, t_first = 0, None
+    while True:
+        got = 0
+        while got < len(buf):
+            r = f.readinto(mv[got:])
+            if not r:
+                break
+            got += r
+        if got < len(buf):
+            break
+        count += 1
+        if t_first is None:
+            t_first = time.perf_counter()
+    print(count, time.perf_counter() - t_first)
+
+
+def writer(fmt, n, w, h):
+    return subprocess.Popen([sys.executable, ME, "--role", "write", "--fmt", fmt, "--frames", str(n),
+                             "--size", f"{w}x{h}"], stdout=subprocess.PIPE)
+
+
+def bench_raw_pipe(n, w, h) -> float:
+    wp = writer("raw", n, w, h)
+    r = subprocess.run([sys.executable, ME, "--role", "read", "--size", f"{w}x{h}"], stdin=wp.stdout,
+                       capture_output=True, text=True, check=True)
+    wp.stdout.close()
+    wp.wait()
+    count, elapsed = r.stdout.split()
+    return (int(count) - 1) / float(elapsed)
+
+
+def tool(name: str) -> list[str]:
+    """The command through this interpreter (immune to a stale console script)."""
+    module = {"tv-prefilter": "tvtools.prefilter.cli"}[name]
+    return [sys.executable, "-m", module]
+
+
+def bench_prefilter_pipe(n, w, h, extra=()) -> tuple[float, float]:
+    """(steady-state input frames/s from tv-prefilter's summary, wall-clock input frames/s)."""
+    wp = writer("tvf", n, w, h)
+    t0 = time.perf_counter()
+    with open(os.devnull, "wb") as null:
+        r = subprocess.run([*tool("tv-prefilter"), "--rate", str(RATE), "--kernel", "mitchell", *extra],
+                           stdin=wp.stdout, stdout=null, stderr=subprocess.PIPE, text=True)
+    wall = time.perf_counter() - t0
+    wp.stdout.close()
+    wp.wait()
+    if r.returncode:
+        raise SystemExit(r.stderr)
+    m = re.search(r"(\d+) frames in, (\d+) out.*?; ([\d.]+) s, (\d+) input frames/s", r.stderr)
+    if not m or int(m.group(1)) != n:
+        raise SystemExit(f"unexpected tv-prefilter summary: {r.stderr}")
+    return float(m.group(4)), n / wall
+
+
+def mitchell_weights(ratio: float, taps: int = 33) -> list[float]:
+    from tvtools.prefilter import get_kernel
+
+    k = get_kernel("mitchell")
+    u = (np.arange(taps) - (taps - 1) / 2) / ratio
+    w = k(u)
+    return list(np.round(w / w.sum(), 6))
+
+
+def bench_ffmpeg(n, w, h) -> tuple[float, int]:
+    import imageio_ffmpeg
+
+    ff = imageio_ffmpeg.get_ffmpeg_exe()
+    weights = " ".join(f"{x:g}" for x in mitchell_weights(FPS / RATE))
+    wp = writer("raw", n, w, h)
+    t0 = time.perf_counter()
+    r = subprocess.run([ff, "-hide_banner", "-nostats", "-v", "error", "-f", "rawvideo", "-pix_fmt", "gray", "-s",
+                        f"{w}x{h}", "-r", str(FPS), "-i", "-", "-vf", f"tmix=frames=33:weights={weights},fps={RATE:g}",
+                        "-f", "framemd5", "-"], stdin=wp.stdout, capture_output=True, text=True)
+    elapsed = time.perf_counter() - t0
+    wp.stdout.close()
+    wp.wait()
+    if r.returncode:
+        raise SystemExit(r.stderr)
+    outs = sum(1 for ln in r.stdout.splitlines() if ln and not ln.startswith("#"))
+    return n / elapsed, outs
+
+
+def bench_api(n, w, h, zero_copy: bool, kernel="mitchell", **opts) -> float:
+    from tvtools.frames import FrameMeta, StreamHeader
+    from tvtools.prefilter import Prefilter
+
+    frames = make_frames(w, h)
+    hd = StreamHeader(width=w, height=h, dtype="uint8", fps=FPS)
+    pf = Prefilter(hd, RATE, kernel, **opts)
+    metas = [FrameMeta.regular(i, FPS) for i in range(n + 100)]
+    for i in range(100):  # warm-up: Numba kernels loaded, ring filled
+        buf = pf.input_buffer()
+        buf[...] = frames[i % 16]
+        pf.push(buf, metas[i])
+    t0 = time.perf_counter()
+    for i in range(100, n + 100):
+        if zero_copy:
+            buf = pf.input_buffer()  # a ring slot already holding an earlier frame's samples
+            pf.push(buf, metas[i])
+        else:
+            pf.push(frames[i % 16], metas[i])
+    pf.finish()
+    return n / (time.perf_counter() - t0)
+
+
+def time_to_first_output(path: str, cache: str) -> float:
+    from tvtools.frames import open_reader
+
+    env = dict(os.environ, NUMBA_CACHE_DIR=cache)
+    t0 = time.perf_counter()
+    p = subprocess.Popen([*tool("tv-prefilter"), "-i", path, "--rate", str(RATE), "--kernel", "mitchell", "-q"],
+                         stdout=subprocess.PIPE, env=env)
+    with open_reader(f"/dev/fd/{p.stdout.fileno()}") as r:
+        f = r.read()
+        dt = time.perf_counter() - t0
+        assert f is not None
+        for _ in r:
+            pass
+    p.wait()
+    return dt
+
+
+def write_clip(path: str, n: int, w: int, h: int) -> None:
+    from tvtools.frames import Frame, FrameMeta, StreamHeader, open_writer
+
+    frames = make_frames(w, h)
+    with open_writer(path, StreamHeader(width=w, height=h, dtype="uint8", fps=FPS)) as wr:
+        for i in range(n):
+            wr.write(Frame(frames[i % 16], FrameMeta.regular(i, FPS)))
+
+
+def static_mover(n: int, noise: float):
+    from tvtools.drivers import Continuous, open_camera
+
+    cam = open_camera("sim", scene="static-mover", width=512, height=480, dtype="uint8",
+                      program=Continuous(FPS), read_noise=noise, tol=0.5 / 255)
+    out = []
+    with cam:
+        header = cam.start()
+        for f in cam.frames():
+            out.append(f)
+            if len(out) == n:
+                break
+    return header, out
+
+
+def bench_static(header, frames, kernel, static_tol, repeat=3):
+    """(input frames/s wall, CPU ms per input frame, outputs, filter) on one Numba thread: the
+    detection runs serially, so one thread compares like with like; the best of ``repeat`` runs."""
+    import numba
+
+    from tvtools.prefilter import Prefilter
+
+    threads = numba.get_num_threads()
+    numba.set_num_threads(1)
+    best, cpu, outs, pf = None, None, None, None
+    try:
+        for _ in range(repeat):
+            pf = Prefilter(header, RATE, kernel, static_tol=static_tol)
+            for f in frames[:60]:
+                pf.push(f.data, f.meta)
+            t0, c0 = time.perf_counter(), time.process_time()
+            res = [pf.push(f.data, f.meta) for f in frames[60:]]
+            res.append(pf.finish())
+            dt, dc = time.perf_counter() - t0, time.process_time() - c0
+            best = dt if best is None else min(best, dt)
+            cpu = dc if cpu is None else min(cpu, dc)
+            outs = [o for r in res for o in r]
+    finally:
+        numba.set_num_threads(threads)
+    n = len(frames) - 60
+    return n / best, 1e3 * cpu / n, np.stack([o.data.astype(np.float64) for o in outs]), pf
+
+
+def ffmpeg_agreement() -> tuple[int, float]:
+    """Box of width T at 480 -> 60 on testsrc2 against tmix=frames=8 + every 8th frame."""
+    import imageio_ffmpeg
+
+    from tvtools.frames import read_all
+
+    ff = imageio_ffmpeg.get_ffmpeg_exe()
+    with tempfile.TemporaryDirectory() as d:
+        src = os.path.join(d, "ts.y4m")
+        subprocess.run([ff, "-v", "error", "-f", "lavfi", "-i", "testsrc2=size=320x240:rate=480", "-frames:v", "97",
+                        "-pix_fmt", "gray", "-f", "yuv4mpegpipe", src], check=True)
+        theirs = subprocess.run([ff, "-v", "error", "-i", src, "-vf", "tmix=frames=8,select=not(mod(n\\,8))",
+                                 "-fps_mode", "passthrough", "-pix_fmt", "gray", "-f", "rawvideo", "-"],
+                                capture_output=True, check=True).stdout
+        theirs = np.frombuffer(theirs, np.uint8).reshape(-1, 240, 320)
+        out = os.path.join(d, "pf.tvf")
+        subprocess.run([*tool("tv-prefilter"), "-q", "-i", src, "--rate", "60", "--kernel", "fullbox", "--phase",
+                        str(-3 / 8), "--linearize", "no", "-o", out], check=True)
+        _, ours, metas = read_all(out)
+    d = [np.abs(o.astype(int) - theirs[m.tags["inputs"][1] // 8].astype(int)) for o, m in
+         zip(ours, metas, strict=True)]
+    return int(max(x.max() for x in d)), float(np.mean([x.mean() for x in d]))
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--role", choices=["write", "read"])
+    ap.add_argument("--fmt", default="tvf")
+    ap.add_argument("--size", default="1024x1000")
+    ap.add_argument("--frames", type=int, default=1500, help="input frames per end-to-end run (1 MPixel)")
+    ap.add_argument("--ffmpeg-frames", type=int, default=300, help="input frames for the (slow) ffmpeg run")
+    ap.add_argument("--quick", action="store_true", help="fewer frames, no cold-cache run")
+    a = ap.parse_args()
+    w, h = (int(v) for v in a.size.split("x"))
+    if a.role == "write":
+        return role_write(a.fmt, a.frames, w, h)
+    if a.role == "read":
+        return role_read_raw(w, h)
+
+    os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")  # as tv-prefilter itself sets it (see its cli.py)
+    n = 400 if a.quick else a.frames
+    nf = 100 if a.quick else a.ffmpeg_frames
+    print(f"# bench/prefilter_speed.py: 500 -> 60 frames/s, mitchell (~33 taps); {platform.machine()}, "
+          f"{os.cpu_count()} cores, Python {platform.python_version()}; uint8 frames made with numpy")
+    print(f"{'size':10} {'path':44} {'input fps':>10} {'vs pipe':>8} {'vs ffmpeg':>10}")
+    for (W, H), n_e2e in (((1024, 1000), n), ((256, 240), 4 * n)):
+        size = f"{H}x{W}"
+        pipe = bench_raw_pipe(n_e2e, W, H)
+        steady, wall = bench_prefilter_pipe(n_e2e, W, H)
+        steady2, _ = bench_prefilter_pipe(n_e2e, W, H, ("--threads", "2"))
+        ffr, fouts = bench_ffmpeg(nf if W > 300 else 4 * nf, W, H)
+        api_copy = bench_api(n_e2e, W, H, zero_copy=False)
+        api_zero = bench_api(n_e2e, W, H, zero_copy=True)
+        rows = [("raw pipe (1 MiB), os.write -> readinto", pipe),
+                ("tv-prefilter end to end (steady state)", steady),
+                ("tv-prefilter end to end (wall, with start-up)", wall),
+                ("tv-prefilter end to end, --threads 2", steady2),
+                (f"ffmpeg tmix=frames=33 + fps=60 ({fouts} out)", ffr),
+                ("Prefilter.push, frames copied in", api_copy),
+                ("Prefilter.push, frames already in the ring", api_zero)]
+        for name, v in rows:
+            print(f"{size:10} {name:44} {v:10.0f} {100 * v / pipe:7.0f}% {v / ffr:9.1f}x")
+        sys.stdout.flush()
+
+    print("\n# time to the first output frame (process start -> first frame on stdout; 34 input frames needed)")
+    with tempfile.TemporaryDirectory() as d:
+        for W, H in ((1024, 1000), (256, 240)):
+            clip = os.path.join(d, f"clip{W}.tvf")
+            write_clip(clip, 60, W, H)
+            cache = os.path.join(d, f"cache{W}")
+            cold = None if a.quick else time_to_first_output(clip, cache)
+            warm = min(time_to_first_output(clip, cache) for _ in range(2))
+            cold_s = "skipped" if cold is None else f"{cold:.2f} s"
+            print(f"{H}x{W:<5} cold Numba cache {cold_s:>9}, warm {warm:.2f} s")
+
+    print("\n# static tiles on static-mover (sim camera, 512x480 uint8 at 500 Hz, tiles 16x256), Prefilter.push, "
+          "one Numba thread")
+    print(f"{'kernel':18} {'noise':>6} {'static-tol':>10} {'input fps':>10} {'CPU ms/frame':>13} {'CPU speed-up':>13} "
+          f"{'static':>7} {'max |err|':>10} {'bound':>7}")
+    for noise in (0.0, 0.002):
+        header, frames = static_mover(300 if a.quick else 600, noise)
+        for kernel in ("mitchell", "gaussian:sigma=2"):
+            base, base_cpu, ref_out, _ = bench_static(header, frames, kernel, None)
+            print(f"{kernel:18} {noise:6.3f} {'off':>10} {base:10.0f} {base_cpu:13.3f} {1.0:12.2f}x {0.0:6.1f}% "
+                  f"{0.0:10.2f} {'-':>7}")
+            tol = 0.0 if noise == 0 else "auto"
+            fps, cpu, out, pf = bench_static(header, frames, kernel, tol)
+            err = float(np.abs(out - ref_out).max())
+            bound = 2 * float(pf.static_tol) * pf.kernel.l1() + 1.0  # + the two outputs' rounding to uint8
+            label = f"auto={pf.static_tol:.2f}" if tol == "auto" else str(tol)
+            print(f"{kernel:18} {noise:6.3f} {label:>10} {fps:10.0f} {cpu:13.3f} {base_cpu / cpu:12.2f}x "
+                  f"{100 * pf.stats.static_fraction:6.1f}% {err:10.2f} {bound:7.2f}")
+    mx, mean = ffmpeg_agreement()
+    print(f"\n# vs ffmpeg tmix=frames=8 + every 8th frame (testsrc2 320x240 gray, 480 -> 60, fullbox): "
+          f"max |diff| {mx} codes, mean {mean:.4f}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,329 @@
+"""Numba kernels of the pre-filter (imported lazily: numba loads only when a
+stream is filtered, never for ``--help``).
+
+Each kernel has a plain numpy reference in :mod:`tvtools.prefilter.reference`
+with the same name, which the tests compare it against.
+
+Layout: frames are flattened to ``(H, Wc)`` sample rows (``Wc = W *
+channels``) and a frame to one vector of ``H * Wc`` samples; the ring of
+input frames is ``(slots, H * Wc)``. Work is split into tiles of ``th`` rows
+by ``tw`` samples (``tw >= Wc``: full-width bands, one contiguous segment);
+tiles run in parallel (``prange``). Inside a tile the taps are the outer loop,
+four taps per accumulator update, so each pass streams four input segments
+and one accumulator that stays in cache. No ``fastmath``: the accumulation
+order is fixed, so the float32 error bound in ``docs/PREFILTER.md`` holds.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit, prange
+
+
+@njit(cache=True, nogil=True)
+def _segment_sum(ring, slots, w, off, n, ac):
+    """ac[0:n] = sum_k w[k] * x_k[off:off+n]: taps in groups of four, the first group
+    initialising the accumulator (no zeroing pass), a remainder of 1-3 taps handled one by one."""
+    nt = slots.shape[0]
+    k = 0
+    if nt >= 4:
+        a0 = ring[slots[0], off:off + n]
+        a1 = ring[slots[1], off:off + n]
+        a2 = ring[slots[2], off:off + n]
+        a3 = ring[slots[3], off:off + n]
+        w0, w1, w2, w3 = w[0], w[1], w[2], w[3]
+        for i in range(n):
+            ac[i] = (w0 * a0[i] + w1 * a1[i]) + (w2 * a2[i] + w3 * a3[i])
+        k = 4
+    else:
+        for i in range(n):
+            ac[i] = 0.0
+    while k + 4 <= nt:
+        a0 = ring[slots[k], off:off + n]
+        a1 = ring[slots[k + 1], off:off + n]
+        a2 = ring[slots[k + 2], off:off + n]
+        a3 = ring[slots[k + 3], off:off + n]
+        w0, w1, w2, w3 = w[k], w[k + 1], w[k + 2], w[k + 3]
+        for i in range(n):
+            ac[i] += (w0 * a0[i] + w1 * a1[i]) + (w2 * a2[i] + w3 * a3[i])
+        k += 4
+    while k < nt:
+        a0 = ring[slots[k], off:off + n]
+        w0 = w[k]
+        for i in range(n):
+            ac[i] += w0 * a0[i]
+        k += 1
+
+
+@njit(cache=True, nogil=True)
+def _segment_sum_lut(ring, slots, w, off, n, ac, lut):
+    """ac[0:n] = sum_k w[k] * lut[x_k[off:off+n]] (integer samples decoded to linear light)."""
+    for i in range(n):
+        ac[i] = 0.0
+    nt = slots.shape[0]
+    k = 0
+    while k + 4 <= nt:
+        a0 = ring[slots[k], off:off + n]
+        a1 = ring[slots[k + 1], off:off + n]
+        a2 = ring[slots[k + 2], off:off + n]
+        a3 = ring[slots[k + 3], off:off + n]
+        w0, w1, w2, w3 = w[k], w[k + 1], w[k + 2], w[k + 3]
+        for i in range(n):
+            ac[i] += (w0 * lut[a0[i]] + w1 * lut[a1[i]]) + (w2 * lut[a2[i]] + w3 * lut[a3[i]])
+        k += 4
+    while k < nt:
+        a0 = ring[slots[k], off:off + n]
+        w0 = w[k]
+        for i in range(n):
+            ac[i] += w0 * lut[a0[i]]
+        k += 1
+
+
+@njit(cache=True, nogil=True)
+def _store(ac, o, n, quantise, top):
+    """o[0:n] = ac[0:n], rounded half up and clipped to 0..top when quantising; returns the clipped count."""
+    clipped = 0
+    if quantise:
+        for i in range(n):
+            v = math.floor(ac[i] + 0.5)
+            if v < 0.0:
+                v = 0.0
+                clipped += 1
+            elif v > top:
+                v = top
+                clipped += 1
+            o[i] = v
+    else:
+        for i in range(n):
+            o[i] = ac[i]
+    return clipped
+
+
+@njit(cache=True, nogil=True, parallel=True)
+def _gather_plain(ring, slots, w, out, acc, wc, th, tw, dyn, prev, clipped, lut, quantise, top):
+    """:func:`gather` without a LUT."""
+    N = out.shape[0]
+    H = N // wc
+    ntr = (H + th - 1) // th
+    ntc = (wc + tw - 1) // tw
+    full = tw >= wc
+    for t in prange(ntr * ntc):
+        tr = t // ntc
+        tc = t - tr * ntc
+        r0 = tr * th
+        r1 = min(H, r0 + th)
+        c0 = tc * tw
+        c1 = min(wc, c0 + tw)
+        if full:
+            segs = 1
+            seglen = (r1 - r0) * wc
+        else:
+            segs = r1 - r0
+            seglen = c1 - c0
+        n = 0
+        for s in range(segs):
+            off = (r0 + s) * wc + c0
+            o = out[off:off + seglen]
+            if dyn[t]:
+                ac = acc[off:off + seglen]
+                _segment_sum(ring, slots, w, off, seglen, ac)
+                n += _store(ac, o, seglen, quantise, top)
+            else:
+                p = prev[off:off + seglen]
+                for i in range(seglen):
+                    o[i] = p[i]
+        clipped[t] = n
+
+
+@njit(cache=True, nogil=True, parallel=True)
+def _gather_lut(ring, slots, w, out, acc, wc, th, tw, dyn, prev, clipped, lut, quantise, top):
+    """:func:`gather` through a LUT."""
+    N = out.shape[0]
+    H = N // wc
+    ntr = (H + th - 1) // th
+    ntc = (wc + tw - 1) // tw
+    full = tw >= wc
+    for t in prange(ntr * ntc):
+        tr = t // ntc
+        tc = t - tr * ntc
+        r0 = tr * th
+        r1 = min(H, r0 + th)
+        c0 = tc * tw
+        c1 = min(wc, c0 + tw)
+        if full:
+            segs = 1
+            seglen = (r1 - r0) * wc
+        else:
+            segs = r1 - r0
+            seglen = c1 - c0
+        n = 0
+        for s in range(segs):
+            off = (r0 + s) * wc + c0
+            o = out[off:off + seglen]
+            if dyn[t]:
+                ac = acc[off:off + seglen]
+                _segment_sum_lut(ring, slots, w, off, seglen, ac, lut)
+                n += _store(ac, o, seglen, quantise, top)
+            else:
+                p = prev[off:off + seglen]
+                for i in range(seglen):
+                    o[i] = p[i]
+        clipped[t] = n
+
+
+def gather(ring, slots, w, out, acc, wc, th, tw, dyn, prev, clipped, lut, quantise, top):
+    """One output frame: ``out = sum_k w[k] * ring[slots[k]]`` per sample.
+
+    ring (S, N) input samples; slots (K,) int64 ring rows of the taps; w (K,)
+    their normalised weights (float32 or float64: the accumulator type);
+    out (N,) the output (uint8/uint16/float32); acc (N,) scratch of w's type;
+    wc samples per row; th x tw the tile; dyn (tiles,) bool: compute the tile
+    (else copy it from ``prev``, the previous output); clipped (tiles,) int64
+    receives each tile's count of clipped samples; lut: code -> linear value
+    (empty: none); quantise: round half up and clip to [0, top].
+    Reference: :func:`tvtools.prefilter.reference.gather`.
+    """
+    f = _gather_plain if lut.shape[0] == 0 else _gather_lut
+    f(ring, slots, w, out, acc, wc, th, tw, dyn, prev, clipped, lut, quantise, top)
+
+
+@njit(cache=True, nogil=True, fastmath=True)
+def _row_maxdiff(a, b, n):
+    """max_i |a[i] - b[i]| of float samples (fastmath only lets the max reduction vectorise: it is exact)."""
+    m = np.float32(0.0)
+    for i in range(n):
+        d = abs(np.float32(a[i]) - np.float32(b[i]))
+        m = max(m, d)
+    return m
+
+
+@njit(cache=True, nogil=True)
+def _row_maxdiff_int(a, b, n):
+    """max_i |a[i] - b[i]| of integer samples, exactly, in int32 (vectorises without fastmath)."""
+    m = 0
+    for i in range(n):
+        d = abs(np.int32(a[i]) - np.int32(b[i]))
+        if d > m:
+            m = d
+    return m
+
+
+@njit(cache=True, nogil=True)
+def _detect_float(frame, ref, wc, th, tw, tol, last_change, seq):
+    """:func:`detect_static` for float samples."""
+    N = frame.shape[0]
+    H = N // wc
+    ntr = (H + th - 1) // th
+    ntc = (wc + tw - 1) // tw
+    for t in range(ntr * ntc):
+        tr = t // ntc
+        tc = t - tr * ntc
+        r0 = tr * th
+        r1 = min(H, r0 + th)
+        c0 = tc * tw
+        c1 = min(wc, c0 + tw)
+        if tw >= wc:  # a full-width band is one contiguous segment
+            segs, n = 1, (r1 - r0) * wc
+        else:
+            segs, n = r1 - r0, c1 - c0
+        changed = False
+        for r in range(segs):
+            off = (r0 + r) * wc + c0
+            if _row_maxdiff(frame[off:off + n], ref[off:off + n], n) > tol:
+                changed = True
+                break
+        if changed:
+            for r in range(segs):
+                off = (r0 + r) * wc + c0
+                a = frame[off:off + n]
+                b = ref[off:off + n]
+                for i in range(n):
+                    b[i] = a[i]
+            last_change[t] = seq
+
+
+@njit(cache=True, nogil=True)
+def _detect_int(frame, ref, wc, th, tw, tol, last_change, seq):
+    """:func:`detect_static` for integer samples."""
+    N = frame.shape[0]
+    H = N // wc
+    ntr = (H + th - 1) // th
+    ntc = (wc + tw - 1) // tw
+    for t in range(ntr * ntc):
+        tr = t // ntc
+        tc = t - tr * ntc
+        r0 = tr * th
+        r1 = min(H, r0 + th)
+        c0 = tc * tw
+        c1 = min(wc, c0 + tw)
+        if tw >= wc:  # a full-width band is one contiguous segment
+            segs, n = 1, (r1 - r0) * wc
+        else:
+            segs, n = r1 - r0, c1 - c0
+        changed = False
+        for r in range(segs):
+            off = (r0 + r) * wc + c0
+            if _row_maxdiff_int(frame[off:off + n], ref[off:off + n], n) > tol:
+                changed = True
+                break
+        if changed:
+            for r in range(segs):
+                off = (r0 + r) * wc + c0
+                a = frame[off:off + n]
+                b = ref[off:off + n]
+                for i in range(n):
+                    b[i] = a[i]
+            last_change[t] = seq
+
+
+def detect_static(frame, ref, wc, th, tw, tol, last_change, seq):
+    """Static-tile bookkeeping for one new input frame (flattened like the
+    ring): a tile whose samples all lie within ``tol`` of the reference copy
+    ``ref`` stays static; otherwise the tile is copied into ``ref`` and
+    ``last_change[tile] = seq``. Serial: it runs once per input frame, and a
+    parallel launch per frame costs more than it saves on two busy cores.
+    Reference: :func:`reference.detect_static`."""
+    f = _detect_float if frame.dtype.kind == "f" else _detect_int
+    f(frame, ref, wc, th, tw, tol, last_change, seq)
+
+
+@njit(cache=True, nogil=True)
+def _mirror(i, n):
+    if i < 0:
+        return -i
+    if i >= n:
+        return 2 * n - 2 - i
+    return i
+
+
+@njit(cache=True, nogil=True, parallel=True)
+def demosaic(raw, colour, out):
+    """Bilinear demosaic of a Bayer frame (H, W) float32 into out (H, W, 3):
+    measured samples kept, each missing one the normalised 3x3 convolution of
+    its same-colour neighbours (G: cross, R/B: box with weights 1-2-1),
+    mirror boundaries. ``colour`` (2, 2) int: the channel (0 R, 1 G, 2 B) at
+    each site of the top-left cell. Reference: ``tvtools.frames.ops.demosaic_bilinear``."""
+    H, W = raw.shape
+    kg = np.array([[0.0, 1.0, 0.0], [1.0, 4.0, 1.0], [0.0, 1.0, 0.0]])
+    krb = np.array([[1.0, 2.0, 1.0], [2.0, 4.0, 2.0], [1.0, 2.0, 1.0]])
+    for r in prange(H):
+        for c in range(W):
+            here = colour[r & 1, c & 1]
+            for ch in range(3):
+                if ch == here:
+                    out[r, c, ch] = raw[r, c]
+                    continue
+                k = kg if ch == 1 else krb
+                num = 0.0
+                den = 0.0
+                for dr in range(-1, 2):
+                    rr = _mirror(r + dr, H)
+                    for dc in range(-1, 2):
+                        cc = _mirror(c + dc, W)
+                        if colour[rr & 1, cc & 1] == ch:
+                            kv = k[dr + 1, dc + 1]
+                            num += kv * raw[rr, cc]
+                            den += kv
+                out[r, c, ch] = num / den

@@ -1,0 +1,692 @@
+"""The streaming pre-filter: input frames in, filtered output frames out.
+
+Output frame k samples the scene at tau_k = origin + (k + phase) T (T = 1 /
+rate, seconds). Its value is
+
+    out_k = sum_i w_ik x_i / sum_i w_ik,
+    w_ik  = integral over frame i's open exposure of m((t - tau_k) / T) dt / T
+
+so each input frame's weight is the kernel integrated over exactly the time
+its shutter was open (from the frame metadata: ``t_start``/``t_end``, and a
+coded shutter's ``slots`` tag), and short exposures, gaps, dropped frames and
+irregular timing are all handled by the same formula. Normalising by the
+covered kernel mass keeps a static scene's brightness; the fraction covered
+is each output's ``coverage`` tag (1 for gap-free input).
+
+Input values are taken as time averages of the scene over each frame's
+exposure (what the ``sim`` and ``replay`` drivers produce, and what tvtools
+assumes for video). Instantaneous samples (``t_start == t_end``) stand for
+the time half-way to their neighbours.
+
+An output is computed as soon as a frame starting after its support has
+arrived, from the frames held in a ring buffer: memory is O(kernel support),
+whatever the stream's length.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import OrderedDict, deque
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from tvtools.frames.errors import UserError
+from tvtools.frames.model import DTYPES, Frame, FrameMeta, StreamHeader, dtype_max
+
+from .kernels import Kernel, parse_kernel
+
+EDGES = ("drop", "keep")
+ACCUMULATE = ("float32", "float64")
+LINEARIZE = ("auto", "yes", "no")
+ENGINES = ("numba", "numpy")
+_BAYER_COLOUR = {"R": 0, "G": 1, "B": 2}
+
+
+@dataclass
+class _Entry:
+    seq: int
+    slot: int
+    index: int
+    t_start: float  # hull of the effective windows, seconds
+    t_end: float
+    wins: np.ndarray | None  # (k, 2) open windows, seconds (None: an instantaneous sample awaiting its right edge)
+    gain: float
+    t_sample: float = 0.0
+    zero: bool = False
+    left: float | None = None  # an instantaneous sample's left edge (None: unknown yet)
+
+
+@dataclass
+class Stats:
+    """Counters of one filtering run (``Prefilter.stats``)."""
+
+    inputs: int = 0
+    outputs: int = 0
+    empty: int = 0  # outputs skipped: no input exposure inside the support
+    clipped: int = 0  # output samples clipped to the integer range
+    taps_max: int = 0
+    taps_total: int = 0
+    dropped_taps: int = 0
+    dropped_weight_max: float = 0.0
+    coverage_min: float = math.inf
+    held_max: int = 0
+    tiles_computed: int = 0
+    tiles_total: int = 0
+    ring_slots: int = 0
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def static_fraction(self) -> float:
+        """Fraction of output tiles copied instead of computed."""
+        return 1.0 - self.tiles_computed / self.tiles_total if self.tiles_total else 0.0
+
+
+def _phase_auto(k: Kernel) -> float:
+    """The phase putting the first output's support start on the origin."""
+    p = (-k.lo) % 1.0
+    return 0.0 if abs(p - 1.0) < 1e-12 else p
+
+
+class Prefilter:
+    """Streaming temporal pre-filter (000 Sec. 3-4).
+
+    Parameters
+    ----------
+    header : StreamHeader
+        The input stream's header (frames (H, W[, C]); Bayer mosaics are
+        filtered as they are: a linear temporal filter commutes with
+        demosaicing).
+    rate : float
+        Output frames per second.
+    kernel : str or Kernel
+        ``NAME[:k=v,...]`` (see :data:`tvtools.prefilter.kernels.KERNELS`),
+        times in output periods.
+    display : str, optional
+        The display's reconstruction kernel, for ``kernel="optimal"``.
+    phase : float, optional
+        Output instants tau_k = origin + (k + phase) T. Default: the phase
+        that starts the first output's support at the origin (a box kernel
+        then exposes [kT, kT + w] like a camera's shutter).
+    origin : float, optional
+        Seconds; default the first input frame's ``t_start``.
+    dtype : str, optional
+        Output sample type (default the input's). Integer output rounds half
+        up and clips, counting clipped samples (negative lobes); float32
+        keeps negative values. Values stay on the input's code scale.
+    accumulate : "float32" or "float64"
+        Accumulator type; float32's error bound is in ``docs/PREFILTER.md``.
+    drop_taps : float
+        Drop the smallest taps of each output while their total |weight|
+        stays within this fraction of the output's sum of |weights|.
+    static_tol : float, "auto" or None
+        Skip static tiles: a tile whose samples stayed within this many code
+        values of a reference over the current and the previous output's
+        windows copies the previous output (error <= 2 * tol * L1(m)).
+        ``"auto"``: the largest difference the noise (estimated from the
+        first two frames) makes over a tile, plus one sigma.
+        None: off.
+    edges : "drop" or "keep"
+        Emit only outputs whose kernel support the input covers entirely, or
+        also the partial ones at the start and end (renormalised; their
+        ``coverage`` tag says how much).
+    linearize : "auto", "yes" or "no"
+        Filter in linear light when the header's transfer is srgb, bt709 or
+        gamma G (auto), insist on it (yes), or filter code values (no).
+    black_frame : ndarray, optional
+        Dark frame subtracted at the output rate (input shape).
+    demosaic : bool
+        Bilinear demosaic of Bayer output to RGB (after the black frame).
+    engine : "numba" or "numpy"
+        Numba kernels, or the numpy reference (float64, slow).
+    min_coverage : float
+        Outputs whose exposed input covers less than this fraction of the
+        kernel's mass are skipped (counted in ``stats.empty``) rather than
+        amplified by the normalisation.
+    asynchronous : bool
+        Compute output frames in a worker thread, overlapping the caller's
+        reading of the next input frames (the kernels release the GIL);
+        outputs then come back from a later :meth:`push` or :meth:`finish`,
+        still in order. Ignored with ``static_tol`` (the static-tile state is
+        updated per input frame).
+    """
+
+    def __init__(self, header: StreamHeader, rate: float, kernel: str | Kernel = "mitchell", *,
+                 display: str | None = None, phase: float | None = None, origin: float | None = None,
+                 dtype: str | None = None, accumulate: str = "float32", drop_taps: float = 1e-5,
+                 static_tol: float | str | None = None, edges: str = "drop", linearize: str = "auto",
+                 black_frame: np.ndarray | None = None, demosaic: bool = False, engine: str = "numba",
+                 tile: tuple[int, int] = (16, 256), band_rows: int = 64, min_coverage: float = 0.05,
+                 asynchronous: bool = False):
+        if not (isinstance(rate, (int, float)) and math.isfinite(rate) and rate > 0):
+            raise UserError(f"the output rate must be a positive number of frames/s, got {rate!r}")
+        for name, v, allowed in (("edges", edges, EDGES), ("accumulate", accumulate, ACCUMULATE),
+                                 ("linearize", linearize, LINEARIZE), ("engine", engine, ENGINES)):
+            if v not in allowed:
+                raise UserError(f"{name} must be one of {', '.join(allowed)}, got {v!r}")
+        if not (0 <= drop_taps < 1):
+            raise UserError(f"drop_taps must be in [0, 1), got {drop_taps!r}")
+        self.in_header = header
+        self.rate = float(rate)
+        self.T = 1.0 / self.rate
+        self.kernel = kernel if isinstance(kernel, Kernel) else parse_kernel(kernel, display)
+        self.kernel_spec = kernel if isinstance(kernel, str) else self.kernel.spec()
+        self.display = display
+        self.lo, self.hi = self.kernel.lo, self.kernel.hi
+        self.phase = _phase_auto(self.kernel) if phase is None else float(phase)
+        if not math.isfinite(self.phase):
+            raise UserError("phase must be finite")
+        self.origin = origin
+        self.edges = edges
+        self.drop_taps = float(drop_taps)
+        self.min_coverage = float(min_coverage)
+        self.engine = engine
+        self.out_dtype = dtype or header.dtype
+        if self.out_dtype not in DTYPES:
+            raise UserError(f"output dtype must be one of {', '.join(DTYPES)}")
+        self.acc_dtype = np.float32 if accumulate == "float32" else np.float64
+        self.accumulate = accumulate
+
+        h = header
+        self.shape = h.shape
+        self.wc = h.width * h.channels
+        self.N = h.height * self.wc
+        # -- linear light
+        from .transfer import Transfer, curve_name
+
+        self.curve = None
+        self.warnings: list[str] = []
+        if linearize != "no":
+            try:
+                self.curve = curve_name(h.metadata.get("transfer"))
+            except UserError:
+                if linearize == "yes":
+                    raise
+                self.warnings.append(f"transfer {h.metadata.get('transfer')!r} unknown: filtering code values")
+            if linearize == "yes" and self.curve is None:
+                raise UserError("--linearize yes: the stream's header names no transfer curve (it is linear)")
+        self.transfer = Transfer(self.curve, h.black_level, h.white_level) if self.curve else None
+        self.lut = np.zeros(0, self.acc_dtype)
+        if self.transfer is not None and h.dtype != "float32":
+            self.lut = self.transfer.lut(h.dtype, self.acc_dtype)
+        # -- post-processing at the output rate
+        self.demosaic = bool(demosaic)
+        if self.demosaic and not h.is_bayer:
+            raise UserError(f"--demosaic needs Bayer input, this stream is {h.layout}")
+        self.black = None
+        if black_frame is not None:
+            b = np.asarray(black_frame, np.float64)
+            if b.shape != self.shape and not (h.channels == 1 and b.shape == self.shape + (1,)):
+                raise UserError(f"the black frame is {b.shape}, the stream's frames {self.shape}")
+            b = b.reshape(self.shape)
+            if self.transfer is not None:
+                b = self.transfer.decode(b)
+            self.black = b.astype(self.acc_dtype)
+        int_out = self.out_dtype != "float32"
+        self.top = dtype_max(self.out_dtype) if int_out else 0.0
+        self.post = self.demosaic or self.black is not None or (self.transfer is not None and int_out)
+        self.base_dtype = (self.acc_dtype if self.post else np.dtype(self.out_dtype))
+        self.quantise = int_out and not self.post
+        if self.transfer is not None and int_out:
+            self._thresholds = self.transfer.quantiser(int(self.top))
+        # -- tiles
+        self.static = static_tol is not None
+        self.static_tol = static_tol
+        if self.static:
+            self.th, self.tw = int(tile[0]), int(tile[1])
+            if self.th < 1 or self.tw < 1:
+                raise UserError("tiles must be at least 1x1")
+            if static_tol != "auto":
+                try:
+                    self.static_tol = float(static_tol)
+                except (TypeError, ValueError):
+                    raise UserError(f"static tolerance must be a number or auto, got {static_tol!r}") from None
+                if not self.static_tol >= 0:
+                    raise UserError("static tolerance must be >= 0")
+        else:
+            self.th, self.tw = max(1, int(band_rows)), self.wc
+        self.ntiles = ((h.height + self.th - 1) // self.th) * ((self.wc + self.tw - 1) // self.tw)
+        self._dyn_all = np.ones(self.ntiles, np.bool_)
+        self._clipped = np.zeros(self.ntiles, np.int64)
+        self._acc = np.empty(self.N, self.acc_dtype) if engine == "numba" else np.empty(0, self.acc_dtype)
+        self._prev = np.zeros(self.N if self.static else 1, self.base_dtype)
+        # -- state
+        self._ring = None
+        self._free: list[int] = []
+        self._held: deque[_Entry] = deque()
+        self._pending: int | None = None
+        self._pending_view = None
+        self._last: _Entry | None = None
+        self._seq = 0
+        self._next_k: int | None = None
+        self._cache: OrderedDict = OrderedDict()
+        self.stats = Stats()
+        self.last_taps: list[tuple[int, float]] = []
+        self._nk = None
+        self._executor = None
+        if asynchronous and not self.static:
+            from concurrent.futures import ThreadPoolExecutor
+
+            self._executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix="tv-prefilter")
+        self._jobs: deque = deque()
+        self._job_seq = 0
+        self._done_seq = 0
+        self._deferred: list[tuple[int, int]] = []
+        self._ready: list[Frame] = []
+        self._grow(self._initial_slots())
+        self.header = self._out_header()
+
+    # -- set-up -----------------------------------------------------------
+    def _initial_slots(self) -> int:
+        fps = self.in_header.fps
+        if fps:
+            return int(math.ceil((self.hi - self.lo) * self.T * fps)) + 6
+        return 16
+
+    def _grow(self, n: int) -> None:
+        old = self._ring
+        new = np.empty((n,) + self.shape, self.in_header.np_dtype)
+        if old is not None:
+            new[: old.shape[0]] = old
+            start = old.shape[0]
+        else:
+            start = 0
+        self._ring = new
+        self._ring_flat = new.reshape(n, self.N)
+        self._free.extend(range(n - 1, start - 1, -1))
+        self.stats.ring_slots = n
+
+    def _kernels(self):
+        if self._nk is None:
+            if self.engine == "numba":
+                from . import numba_kernels as nk
+            else:
+                from . import reference as nk
+            self._nk = nk
+        return self._nk
+
+    def _out_header(self) -> StreamHeader:
+        h = self.in_header
+        changes: dict[str, Any] = {"fps": self.rate, "dtype": self.out_dtype,
+                                   "black_level": h.black_level, "white_level": h.white_level}
+        if self.black is not None:
+            changes["black_level"] = 0.0
+            changes["white_level"] = float(h.white_level - np.median(self.black))
+        if self.demosaic:
+            changes.update(layout="rgb", channels=3)
+        params = {"rate": self.rate, "kernel": self.kernel_spec, "phase": self.phase, "edges": self.edges,
+                  "accumulate": self.accumulate}
+        if self.display:
+            params["display"] = self.display
+        if self.static:
+            params["static_tol"] = self.static_tol
+        out = h.with_history("tv-prefilter", params, **changes)
+        out.metadata["prefilter"] = {
+            "kernel": self.kernel.describe(), "period": self.T, "phase": self.phase,
+            "origin": self.origin if self.origin is not None else "the first input frame's t_start",
+            "support": [self.lo * self.T, self.hi * self.T], "linear_light": self.curve is not None,
+            "note": "out_k = sum_i w_ik x_i / sum_i w_ik, w_ik = integral of m((t - t_center) / T) dt / T over "
+                    "frame i's exposure; t_start/t_end of each output = t_center + support",
+        }
+        for k in ("coefficients", "gram"):
+            out.metadata["prefilter"]["kernel"].pop(k, None)
+        if self.transfer is not None and self.out_dtype == "float32":
+            out.metadata["transfer"] = "linear"
+        return out
+
+    # -- input ------------------------------------------------------------
+    def input_buffer(self) -> np.ndarray:
+        """An array (the header's frame shape and type) to read the next
+        input frame into; passing it to :meth:`push` then costs no copy."""
+        if self._pending is None:
+            while not self._free and self._jobs:
+                self._collect(block_one=True)  # in-flight outputs still read the slots to be freed
+            if not self._free:
+                self._grow(2 * self._ring.shape[0])
+            self._pending = self._free.pop()
+            self._pending_view = self._ring[self._pending]
+        return self._pending_view
+
+    def tau(self, k: int) -> float:
+        """Sample time (seconds) of output grid index k."""
+        return self.origin + (k + self.phase) * self.T
+
+    def push(self, data: np.ndarray, meta: FrameMeta) -> list[Frame]:
+        """Add one input frame; returns the output frames it completed."""
+        if data is not self._pending_view:
+            buf = self.input_buffer()
+            d = np.asarray(data)
+            if d.shape != buf.shape:
+                if d.shape == buf.shape + (1,):
+                    d = d[..., 0]
+                else:
+                    raise UserError(f"frame of shape {d.shape} does not match the stream's {buf.shape}")
+            np.copyto(buf, d, casting="unsafe")
+        slot = self._pending
+        self._pending = None
+        self._pending_view = None
+        if self.transfer is not None and self.in_header.dtype == "float32":
+            self._ring[slot] = self.transfer.decode(self._ring[slot])
+        e = self._entry(slot, meta)
+        out: list[Frame] = []
+        if self._next_k is None:
+            self._start(e)
+        else:
+            while self._s1(self._next_k) < e.t_start:
+                f = self._emit(self._next_k)
+                self._next_k += 1
+                if f is not None:
+                    out.append(f)
+            self._evict()
+        self._held.append(e)
+        self._last = e
+        self.stats.inputs += 1
+        if self._executor is not None:
+            self._collect()
+            out.extend(self._ready)
+            self._ready = []
+        self.stats.held_max = max(self.stats.held_max, len(self._held))
+        if self.static:
+            self._detect(e)
+        return out
+
+    def _entry(self, slot: int, meta: FrameMeta) -> _Entry:
+        t0, t1 = float(meta.t_start), float(meta.t_end)
+        if not (math.isfinite(t0) and math.isfinite(t1)) or t1 < t0:
+            raise UserError(f"frame {meta.index}: bad exposure window [{t0!r}, {t1!r}]")
+        last = self._last
+        if last is not None and not t0 > last.t_sample:
+            raise UserError(f"frames must arrive in time order: frame {meta.index} starts at {t0!r} s, "
+                            f"not after frame {last.index}'s {last.t_sample!r} s (split interleaved cameras first)")
+        e = _Entry(self._seq, slot, int(meta.index), t0, t1, None, float(meta.gain), t_sample=t0)
+        self._seq += 1
+        slots = meta.tags.get("slots") if meta.tags else None
+        if t1 > t0:
+            wins = np.array([[t0, t1]])
+            if isinstance(slots, list) and slots:
+                try:
+                    s = np.array(slots, float).reshape(-1, 2)
+                    if (s[:, 1] >= s[:, 0]).all() and s.min() >= t0 - 1e-12 and s.max() <= t1 + 1e-12:
+                        wins = s
+                except (TypeError, ValueError):
+                    pass
+            e.wins = wins
+        else:  # an instantaneous sample: it stands for the time half-way to its neighbours
+            e.zero = True
+            if last is not None:
+                left = max(last.t_end, 0.5 * (0.5 * (last.t_start + last.t_end) + t0)) if not last.zero else \
+                    0.5 * (last.t_sample + t0)
+            elif self.in_header.fps:
+                left = t0 - 0.5 / self.in_header.fps
+            else:
+                left = None
+            e.t_start = t0 if left is None else left
+            e.t_end = t0
+            e.wins = None
+            e.left = left
+        if last is not None and last.zero and last.wins is None:
+            self._close_zero(last, min(t0, 0.5 * (last.t_sample + 0.5 * (t0 + t1))) if not e.zero
+                             else 0.5 * (last.t_sample + t0))
+        return e
+
+    def _close_zero(self, e: _Entry, right: float) -> None:
+        left = e.left if e.left is not None else e.t_sample - (right - e.t_sample)
+        e.t_start, e.t_end = left, right
+        e.wins = np.array([[left, right]])
+
+    def _start(self, e: _Entry) -> None:
+        if self.origin is None:
+            self.origin = e.t_start
+        x = (e.t_start - self.origin) / self.T - self.phase
+        eps = 1e-9
+        if self.edges == "drop":
+            self._next_k = int(math.ceil(x - self.lo - eps))
+        else:
+            self._next_k = int(math.floor(x - self.hi + eps)) + 1
+
+    def _s0(self, k: int) -> float:
+        return self.tau(k) + self.lo * self.T
+
+    def _s1(self, k: int) -> float:
+        # the point kernel looks a hair past its instant: a frame starting exactly there (up to rounding) holds it
+        return self.tau(k) + (self.hi + (1e-9 if self.kernel.delta else 0.0)) * self.T
+
+    def _evict(self) -> None:
+        s0 = self._s0(self._next_k)
+        held = self._held
+        delta = self.kernel.delta
+        while held and held[0].wins is not None and held[0].t_end < s0:
+            if delta and (len(held) < 2 or not held[1].t_end < s0):
+                break  # the point kernel may need the last frame before a gap
+            slot = held.popleft().slot
+            if self._jobs:
+                self._deferred.append((self._job_seq, slot))
+            else:
+                self._free.append(slot)
+
+    def _collect(self, block_one: bool = False) -> None:
+        """Move finished outputs (in order) to ``_ready``; free the slots no in-flight output reads."""
+        while self._jobs and (block_one or self._jobs[0][1].done()):
+            seq, fut, meta = self._jobs.popleft()
+            self._ready.append(Frame(fut.result(), meta))
+            self._done_seq = seq
+            block_one = False
+        if self._deferred:
+            keep = []
+            for s, slot in self._deferred:
+                (self._free.append(slot) if s <= self._done_seq else keep.append((s, slot)))
+            self._deferred = keep
+
+    def _detect(self, e: _Entry) -> None:
+        nk = self._kernels()
+        frame = self._ring_flat[e.slot]
+        if e.seq == 0:
+            self._ref = frame.copy()
+            self._last_change = np.zeros(self.ntiles, np.int64)
+            self._computed_first = np.full(self.ntiles, -1, np.int64)
+            return
+        if self.static_tol == "auto":
+            # noise of a frame difference (robust: 1.4826 MAD), then the largest such difference expected
+            # over one tile's samples (Gaussian extreme value), plus one sigma of margin
+            d = frame.astype(np.float64) - self._ref.astype(np.float64)
+            sigma_d = 1.4826 * float(np.median(np.abs(d - np.median(d))))
+            n = self.th * min(self.tw, self.wc)
+            self.static_tol = sigma_d * (math.sqrt(2.0 * math.log(max(n, 2))) + 1.0)
+            self.stats.extra["static_tol"] = self.static_tol
+        nk.detect_static(frame, self._ref, self.wc, self.th, self.tw, float(self.static_tol), self._last_change,
+                         e.seq)
+
+    # -- output -----------------------------------------------------------
+    def _weights(self, taps: list[_Entry], tau: float) -> np.ndarray:
+        k = self.kernel
+        if k.delta:
+            tau = tau + 1e-9 * self.T  # an instant on a frame boundary belongs to the frame starting there
+            inside = [i for i, e in enumerate(taps) if ((e.wins[:, 0] <= tau) & (tau < e.wins[:, 1])).any()]
+            if inside:
+                j = inside[0]
+            else:
+                dist = [max(e.t_start - tau, tau - e.t_end, 0.0) for e in taps]
+                j = int(np.argmin(dist))
+            w = np.zeros(len(taps))
+            w[j] = 1.0
+            return w
+        wins = [e.wins for e in taps]
+        counts = np.array([w.shape[0] for w in wins])
+        u = (np.concatenate(wins) - tau) * self.rate
+        key = (tuple(counts), np.round(u, 10).tobytes())
+        hit = self._cache.get(key)
+        if hit is not None:
+            self._cache.move_to_end(key)
+            return hit
+        per = k.integrate(u[:, 0], u[:, 1])
+        if counts.max() == 1:
+            w = per
+        else:
+            w = np.add.reduceat(per, np.concatenate([[0], np.cumsum(counts)[:-1]]))
+        self._cache[key] = w
+        if len(self._cache) > 1024:
+            self._cache.popitem(last=False)
+        return w
+
+    def _emit(self, k: int) -> Frame | None:
+        tau = self.tau(k)
+        s0, s1 = self._s0(k), self._s1(k)
+        taps = [e for e in self._held if e.t_end >= s0 and e.t_start <= s1]
+        if self.kernel.delta and not taps and self._held:
+            taps = list(self._held)
+        if not taps:
+            self.stats.empty += 1
+            return None
+        W = self._weights(taps, tau)
+        total = float(W.sum())
+        if not total > self.min_coverage * self.kernel.total:
+            self.stats.empty += 1  # no (or too little) exposure inside the support: not amplified
+            return None
+        w = W / total
+        absw = np.abs(w)
+        absw[absw < 1e-15] = 0.0  # windows that only touch the support's end points
+        l1 = float(absw.sum())
+        keep = absw > 0
+        dropped = 0.0
+        if self.drop_taps > 0 and keep.sum() > 1:
+            order = np.argsort(absw)
+            cum = np.cumsum(absw[order])
+            n_drop = int(np.searchsorted(cum, self.drop_taps * l1, side="right"))
+            n_drop = min(n_drop, len(order) - 1)
+            if n_drop:
+                keep[order[:n_drop]] = False
+                dropped = float(cum[n_drop - 1])
+        idx = np.nonzero(keep)[0]
+        wk = w[idx]
+        wk = wk / wk.sum()
+        self.stats.dropped_taps += int(np.count_nonzero(absw > 0) - idx.size)
+        self.stats.dropped_weight_max = max(self.stats.dropped_weight_max, dropped / l1 if l1 else 0.0)
+        kept = [taps[i] for i in idx]
+        gains = [e.gain for e in kept]
+        gain = gains[0] if min(gains) == max(gains) else float(np.dot(wk, gains))
+        coverage = total / self.kernel.total
+        self.stats.coverage_min = min(self.stats.coverage_min, coverage)
+        self.stats.taps_max = max(self.stats.taps_max, len(kept))
+        self.stats.taps_total += len(kept)
+        self.last_taps = [(e.index, float(x)) for e, x in zip(kept, wk, strict=True)]
+        tags = {"t_center": tau, "taps": len(kept), "coverage": round(coverage, 12),
+                "inputs": [kept[0].index, kept[-1].index]}
+        if dropped:
+            tags["weight_dropped"] = dropped
+        meta = FrameMeta(index=self.stats.outputs, t_start=s0, t_end=tau + self.hi * self.T, gain=gain, camera_id=0,
+                         tags=tags)
+        self.stats.outputs += 1
+        args = self._prepare(kept, wk)
+        if self._executor is None:
+            return Frame(self._compute(*args), meta)
+        self._job_seq += 1
+        self._jobs.append((self._job_seq, self._executor.submit(self._compute, *args), meta))
+        if len(self._jobs) > 2:
+            self._collect(block_one=True)
+        return None
+
+    def _prepare(self, taps: list[_Entry], w: np.ndarray):
+        """The caller's half of an output: slots, weights, tiles to compute."""
+        self._kernels()
+        slots = np.fromiter((e.slot for e in taps), np.int64, len(taps))
+        wts = w.astype(self.acc_dtype)
+        if self.static:
+            dyn = ~(self._last_change <= self._computed_first)
+            self._computed_first[dyn] = taps[0].seq
+            self.stats.tiles_computed += int(dyn.sum())
+        else:
+            dyn = self._dyn_all
+            self.stats.tiles_computed += self.ntiles
+        self.stats.tiles_total += self.ntiles
+        return slots, wts, dyn
+
+    def _compute(self, slots: np.ndarray, wts: np.ndarray, dyn: np.ndarray) -> np.ndarray:
+        """One output frame's samples (runs in the worker thread when asynchronous)."""
+        nk = self._nk
+        base = np.empty(self.N, self.base_dtype)
+        nk.gather(self._ring_flat, slots, wts, base, self._acc, self.wc, self.th, self.tw, dyn, self._prev,
+                  self._clipped, self.lut, self.quantise, float(self.top))
+        if self.static:
+            np.copyto(self._prev, base)
+        self.stats.clipped += int(self._clipped.sum())
+        if not self.post:
+            return base.reshape(self.shape)
+        return self._postprocess(base.reshape(self.shape))
+
+    def _postprocess(self, x: np.ndarray) -> np.ndarray:
+        if self.black is not None:
+            x = x - self.black
+        if self.demosaic:
+            pat = self.in_header.bayer_pattern
+            colour = np.array([[_BAYER_COLOUR[pat[0]], _BAYER_COLOUR[pat[1]]],
+                               [_BAYER_COLOUR[pat[2]], _BAYER_COLOUR[pat[3]]]], np.int64)
+            rgb = np.empty(x.shape + (3,), np.float32 if self.engine == "numba" else np.float64)
+            self._kernels().demosaic(np.ascontiguousarray(x, rgb.dtype), colour, rgb)
+            x = rgb
+        if self.out_dtype == "float32":
+            return x.astype(np.float32)
+        if self.transfer is not None:
+            codes, clipped = self.transfer.quantise(x, int(self.top), self._thresholds)
+            self.stats.clipped += clipped
+            return codes.astype(self.out_dtype)
+        v = np.floor(x + 0.5)
+        self.stats.clipped += int(np.count_nonzero((v < 0) | (v > self.top)))
+        return np.clip(v, 0, self.top).astype(self.out_dtype)
+
+    def finish(self) -> list[Frame]:
+        """End of input: the outputs still pending (``edges="keep"``: also the
+        partially covered ones)."""
+        out: list[Frame] = []
+        last = self._last
+        if last is None:
+            return out
+        if last.zero and last.wins is None:
+            if last.left is not None:
+                right = 2 * last.t_sample - last.left
+            else:  # a single instantaneous frame: half a nominal period either side
+                right = last.t_sample + (0.5 / self.in_header.fps if self.in_header.fps else 0.5 * self.T)
+            self._close_zero(last, right)
+        end = max(e.t_end for e in self._held) if self._held else last.t_end
+        eps = 1e-9 * self.T
+        while True:
+            k = self._next_k
+            covered = self._s1(k) < end if self.kernel.delta else self._s1(k) <= end + eps
+            if self.edges == "drop" and not covered:
+                break
+            if self.edges == "keep" and not self._s0(k) < end:
+                break
+            f = self._emit(k)
+            self._next_k += 1
+            if f is not None:
+                out.append(f)
+        if self._executor is not None:
+            while self._jobs:
+                self._collect(block_one=True)
+            out.extend(self._ready)
+            self._ready = []
+            self.close()
+        return out
+
+    def drain(self) -> list[Frame]:
+        """The outputs already being computed (asynchronous mode), without
+        emitting new ones: for flushing what was produced when the input fails."""
+        while self._jobs:
+            self._collect(block_one=True)
+        out, self._ready = self._ready, []
+        return out
+
+    def close(self) -> None:
+        """Stop the worker thread (asynchronous mode); pending outputs are discarded."""
+        if self._executor is not None:
+            self._executor.shutdown(wait=True, cancel_futures=True)
+            self._executor = None
+
+    def run(self, frames) -> list[Frame]:
+        """Filter an iterable of :class:`Frame` (or (data, meta) pairs) to the end; returns all outputs."""
+        out: list[Frame] = []
+        for f in frames:
+            data, meta = (f.data, f.meta) if isinstance(f, Frame) else f
+            out.extend(self.push(data, meta))
+        out.extend(self.finish())
+        return out
