@@ -19,6 +19,8 @@ COMMANDS = {
     "tv-capture": "tvtools.capture.cli",
     "tv-codedsr": "tvtools.codedsr.cli",
     "tv-prefilter": "tvtools.prefilter.cli",
+    "tv-fourier": "tvtools.fourier.cli",
+    "tv-aeiflow": "tvtools.aeiflow.cli",
 }
 
 _OPT = re.compile(r"(?<![\w-])--([a-z0-9][a-z0-9-]*)")

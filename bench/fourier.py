@@ -1,0 +1,329 @@
+"""The Fourier camera against its peers: runtime and error in one run.
+
+1. The paper's configuration (000, Sec. 5): 240x256 at 500 Hz, W = 32,
+   bands 0-8, one output every 10 frames (50 Hz). Ours (the sliding DFT, in
+   memory and streaming through the ring buffer) beside numpy ``rfft`` of
+   each window (the obvious peer) and scipy.fft with 2 workers. Error: the
+   largest deviation from an exact long-double DFT over 64 pixels and every
+   window, relative to the largest coefficient. Goal: >= 20,000 input
+   frames/s.
+2. 1000x1024 at 500 Hz, same transform. Goal: >= 2x real time (1000 frames/s).
+3. Band-pass video (keep band 3 only, every input frame): ours (edit, at the
+   input rate, Hann-weighted overlap-add) beside an Eulerian-video-
+   magnification style ideal temporal band-pass (FFT of the whole clip, mask,
+   inverse). Error against the input's known band-3 component.
+4. Skip what the scene doesn't need: static-mover (sim camera), static tiles
+   skipped vs every tile slid; the outputs compared.
+5. Stability (``--stability`` or by default): the sliding recurrences over
+   10^6 frames of a 16-pixel image against an exact DFT.
+
+Input: numpy-generated frames for 1-3 (the scenes render far slower than the
+transform runs: the fan takes ~0.1 s per 256x240 frame), uint16 (1, 3) and
+uint8 (2): a static texture, four regions flickering at the centres of bands
+2, 3, 5 and 7, a grating moving through the frame, and noise. The sim
+camera's static-mover for 4.
+
+    python bench/fourier.py [--frames 1000] [--big-frames 120] [--repeat 3] [--no-stability]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import sys
+import time
+
+import numpy as np
+
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
+
+from tvtools.fourier import SlidingDFT, edit, stft  # noqa: E402
+
+FS, W, HOP, BANDS = 500.0, 32, 10, list(range(9))
+
+
+def synthetic(T: int, H: int, Wd: int, dtype, seed: int = 0):
+    """(frames, band3) : a textured scene with flickering regions at band
+    centres (2, 3, 5, 7 of W = 32 at 500 Hz), a moving grating and noise;
+    ``band3`` is the exact band-3 component (float64, (T, H, Wd)) for 3."""
+    rng = np.random.default_rng(seed)
+    top = 255 if dtype == np.uint8 else 65535
+    base = 0.3 + 0.2 * rng.random((H, Wd))
+    amp = np.zeros((4, H, Wd))
+    for i in range(4):
+        r0, c0 = (i // 2) * H // 2, (i % 2) * Wd // 2
+        amp[i, r0 + H // 8 : r0 + 3 * H // 8, c0 + Wd // 8 : c0 + 3 * Wd // 8] = 0.1 + 0.02 * i
+    phase = rng.uniform(0, 2 * np.pi, (4, H, Wd))
+    ks = np.array([2, 3, 5, 7])
+    xx = np.arange(Wd)[None, :]
+    frames = np.empty((T, H, Wd), dtype)
+    for t in range(T):
+        v = base.copy()
+        for i, k in enumerate(ks):
+            v += amp[i] * np.cos(2 * np.pi * k * t / W + phase[i])
+        band = slice(H // 2 - H // 16, H // 2 + H // 16)
+        v[band] += 0.15 * np.sin(2 * np.pi * (xx - 200.0 * t / FS) / 24.0)
+        v += rng.normal(0, 0.002, (H, Wd))
+        frames[t] = np.clip(np.rint(v * top), 0, top).astype(dtype)
+    tt = np.arange(T)[:, None, None]
+    band3 = top * amp[1][None] * np.cos(2 * np.pi * 3 * tt / W + phase[1][None])
+    return frames, band3
+
+
+def exact_subset(frames, ends, pix):
+    """Long-double DFT of every window at pixels ``pix`` (flat indices): (n_out, 9, len(pix))."""
+    x = frames.reshape(len(frames), -1)[:, pix].astype(np.longdouble)
+    pi = 4 * np.arctan(np.longdouble(1))
+    ang = 2 * pi * ((np.arange(9)[:, None] * np.arange(W)[None, :]) % W) / W
+    c, s = np.cos(ang), -np.sin(ang)
+    out = np.empty((len(ends), 9, len(pix)), complex)
+    for o, e in enumerate(ends):
+        win = x[e - W + 1 : e + 1]
+        out[o] = (c @ win).astype(float) + 1j * (s @ win).astype(float)
+    return out
+
+
+def best(fn, repeat):
+    """The best wall time of ``repeat`` runs, and the last result."""
+    t, _, out = best_cpu(fn, repeat)
+    return t, out
+
+
+def best_cpu(fn, repeat):
+    """(best wall time, CPU time of that run (all threads), result) of ``repeat`` runs."""
+    runs = []
+    out = None
+    for _ in range(repeat):
+        t, c = time.perf_counter(), time.process_time()
+        out = fn()
+        runs.append((time.perf_counter() - t, time.process_time() - c))
+    w, cpu = min(runs)
+    return w, cpu, out
+
+
+def ours_memory(frames, tau=-1.0):
+    """The in-memory API: one fresh result array for every window's coefficients."""
+    return stft(frames, W, HOP, BANDS, static_threshold=tau)
+
+
+def ours_streaming(frames, power=False, tau=-1.0, pix=None):
+    """As the command runs: frames copied a chunk at a time into the ring
+    buffer, one output buffer reused; the outputs at samples ``pix`` (flat
+    indices) are kept for the error check."""
+    T = len(frames)
+    sd = SlidingDFT(frames.shape[1:], frames.dtype, window=W, bands=BANDS, static_threshold=tau)
+    ends = list(range(W - 1, T, HOP))
+    buf = np.empty((sd.capacity // HOP + 2, len(BANDS)) + frames.shape[1:], np.float32 if power else np.complex64)
+    kept, i = [], 0
+    while i < T:
+        k = min(sd.capacity - sd.pending, T - i)
+        sd.push(frames[i : i + k])
+        i += k
+        e = [v for v in ends if sd.done <= v < sd.count]
+        out = sd.process(e, power=power, out=buf)
+        if pix is not None:
+            kept.append(out.reshape(out.shape[0], out.shape[1], -1)[:, :, pix])
+    return sd, kept
+
+
+def numpy_rfft(frames, ends, workers=None):
+    """numpy's (or scipy's, with workers) rfft of each window in float64, into reused buffers."""
+    win = np.empty((W,) + frames.shape[1:])
+    full = np.empty((W // 2 + 1,) + frames.shape[1:], complex)
+    keep = []
+    if workers:
+        import scipy.fft
+    for e in ends:
+        np.copyto(win, frames[e - W + 1 : e + 1])
+        if workers:
+            full[...] = scipy.fft.rfft(win, axis=0, workers=workers)
+        else:
+            np.fft.rfft(win, axis=0, out=full)
+        keep.append(full[:9].copy())
+    return np.stack(keep)
+
+
+def rel_error(coeffs, ends_idx, exact, pix):
+    c = coeffs.reshape(coeffs.shape[0], 9, -1)[ends_idx][:, :, pix]
+    return float(np.abs(c - exact).max() / np.abs(exact).max())
+
+
+def table(rows, header):
+    print("| " + " | ".join(header) + " |")
+    print("| " + " | ".join("---" for _ in header) + " |")
+    for r in rows:
+        print("| " + " | ".join(r) + " |")
+    print()
+
+
+def section_transform(T, H, Wd, dtype, repeat, peers_windows, label):
+    frames, _ = synthetic(T, H, Wd, dtype)
+    ends = list(range(W - 1, T, HOP))
+    rng = np.random.default_rng(1)
+    pix = rng.choice(H * Wd, 64, replace=False)
+    ours_streaming(frames[: 2 * W])  # compile / load the kernels outside the timing
+    ours_streaming(frames[: 2 * W], power=True)
+    exact = exact_subset(frames, ends, pix)
+    rows = []
+    t, cpu, (_, kept) = best_cpu(lambda: ours_streaming(frames, pix=pix), repeat)
+    e = float(np.abs(np.concatenate(kept) - exact).max() / np.abs(exact).max())
+    rows.append(("ours, streaming (ring buffer, reused output): coefficients", T / t, T / cpu, e))
+    t, cpu, (_, kept) = best_cpu(lambda: ours_streaming(frames, power=True, pix=pix), repeat)
+    e = float(np.abs(np.concatenate(kept) - np.abs(exact) ** 2).max() / (np.abs(exact) ** 2).max())
+    rows.append(("ours, streaming: band power only (what power/maxfreq use)", T / t, T / cpu, e))
+    if T * H * Wd * 8 * 9 / HOP <= 1.2e9:
+        t, cpu, spec = best_cpu(lambda: ours_memory(frames), max(1, repeat - 1))
+        rows.append(("ours, in memory (stft: one fresh array of every output)", T / t, T / cpu,
+                     rel_error(spec.coefficients, np.arange(len(ends)), exact, pix)))
+        del spec
+    nw = min(peers_windows, len(ends))
+    for name, workers in (("numpy rfft per window (float64)", None), ("scipy.fft rfft per window, 2 workers", 2)):
+        t, cpu, co = best_cpu(lambda workers=workers: numpy_rfft(frames, ends[:nw], workers), 1)
+        rows.append((f"{name}; {nw} windows timed", nw * HOP / t, nw * HOP / cpu,
+                     rel_error(co, np.arange(nw), exact[:nw], pix)))
+    ref = rows[0][1]
+    print(f"### {label}: {Wd}x{H} {np.dtype(dtype).name}, {T} frames at {FS:g} Hz, W={W}, bands 0-8, "
+          f"hop {HOP} ({FS / HOP:g} Hz out)\n")
+    table([(n, f"{fps:,.0f}", f"{fps / FS:.2f}x", f"{fps / ref:.3f}", f"{cfps:,.0f}", f"{e:.1e}")
+           for n, fps, cfps, e in rows],
+          ["method", "input frames/s", "x real time", "speed vs ours", "frames per CPU-second", "max rel. error"])
+    print("Error: the largest deviation from a long-double DFT of the same windows at 64 random pixels, relative "
+          "to the largest coefficient (power: to the largest power).\n")
+    return rows
+
+
+def section_bandpass(T, H, Wd, repeat):
+    frames, band3 = synthetic(T, H, Wd, np.uint16)
+    gains = {k: (1.0 if k == 3 else 0.0) for k in range(W // 2 + 1)}
+    edit(frames[:W], gains, W, 8, "hann", "input")  # compile
+    t_ours, (y, _) = best(lambda: edit(frames, gains, W, 8, "hann", "input"), repeat)
+
+    def evm():
+        spec = np.fft.rfft(frames.astype(np.float64), axis=0)  # the whole clip in memory
+        f = np.fft.rfftfreq(T, 1 / FS)
+        lo, hi = (3 - 0.5) * FS / W, (3 + 0.5) * FS / W
+        spec[(f < lo) | (f >= hi)] = 0
+        return np.fft.irfft(spec, n=T, axis=0)
+
+    t_evm, z = best(evm, 1)
+    inner = slice(W, T - W)
+    region = np.abs(band3).max(axis=0) > 0  # where the band-3 flicker is
+    truth = band3[inner][:, region]
+    rms = float(np.sqrt(np.mean(truth**2)))
+
+    def errors(a):
+        e_in = float(np.sqrt(np.mean((a[inner][:, region] - truth) ** 2)) / rms)
+        e_out = float(np.sqrt(np.mean(a[inner][:, ~region] ** 2)) / rms)
+        e_end = float(np.sqrt(np.mean((a[:W][:, region] - band3[:W][:, region]) ** 2)) / rms)
+        return f"{e_in:.1e}", f"{e_out:.1e}", f"{e_end:.1e}"
+
+    print(f"### Band-pass video (band 3 = {3 * FS / W:g} Hz only), {Wd}x{H} uint16, {T} frames\n")
+    mem_evm = T * H * Wd * 16 / 2**20
+    table([("ours: edit, gains 3=1 others 0, Hann overlap-add, hop 8", f"{T / t_ours:,.0f}", "1.000", *errors(y),
+            f"{(W + 256) * H * Wd * 8 / 2**20:.0f} MiB (ring + state)"),
+           ("EVM-style ideal band-pass (FFT of the whole clip)", f"{T / t_evm:,.0f}", f"{t_ours / t_evm:.3f}",
+            *errors(z), f"{mem_evm:.0f} MiB (whole spectrum)")],
+          ["method", "input frames/s", "speed vs ours", "error in the band-3 region", "leakage elsewhere",
+           f"error, first {W} frames", "memory"])
+    print("Errors: RMS, relative to the RMS of the true band-3 component, over frames W .. T-W unless stated; "
+          "'leakage elsewhere' is what passes the filter outside the band-3 region (the moving grating's "
+          "sidelobes).\n")
+
+
+def section_static(repeat, n=300):
+    from tvtools.drivers import open_camera
+
+    cam = open_camera("sim", scene="static-mover", params={"width": 256, "height": 240}, dtype="uint16", fps=FS,
+                      exposure=1.9e-3)
+    frames = []
+    with cam:
+        cam.start()
+        for f in cam.frames():
+            frames.append(f.data)
+            if len(frames) == n:
+                break
+    x = np.stack(frames)
+    ours_streaming(x[: 2 * W])
+    pix = np.arange(0, x[0].size, 7)
+    t_full, (sd_full, full) = best(lambda: ours_streaming(x, tau=-1.0, pix=pix), repeat)
+    t_skip, (sd_skip, skip) = best(lambda: ours_streaming(x, tau=0.0, pix=pix), repeat)
+    t_fp, _ = best(lambda: ours_streaming(x, power=True, tau=-1.0), repeat)
+    t_sp, _ = best(lambda: ours_streaming(x, power=True, tau=0.0), repeat)
+    a, b = np.concatenate(skip), np.concatenate(full)
+    diff = float(np.abs(a - b).max() / np.abs(b).max())
+    frac = sd_skip.stats["static"] / sd_skip.stats["tile_chunks"]
+    print(f"### Static tiles skipped: static-mover (sim camera), 256x240 uint16, {n} frames, streaming\n")
+    table([("every tile slid: coefficients", f"{n / t_full:,.0f}", "1.00", "0 %", "-"),
+           ("static tiles skipped (threshold 0: exact): coefficients", f"{n / t_skip:,.0f}",
+            f"{t_full / t_skip:.2f}", f"{100 * frac:.0f} %", f"{diff:.1e}"),
+           ("every tile slid: band power", f"{n / t_fp:,.0f}", "1.00", "0 %", "-"),
+           ("static tiles skipped: band power", f"{n / t_sp:,.0f}", f"{t_fp / t_sp:.2f}", f"{100 * frac:.0f} %",
+            "-")],
+          ["method", "input frames/s", "speed-up", "tile-chunks skipped", "max rel. difference"])
+    print("The skipped tiles still write their outputs (DC summed directly, zeros); the difference is over every "
+          "7th sample of every output.\n")
+
+
+def section_stability(N=1_000_000):
+    from tvtools.fourier import _kernels, reference
+
+    rng = np.random.default_rng(0)
+    x = rng.random((N, 16), dtype=np.float32)
+    cps = np.array([9_999, 99_999, N - 1], np.int64)
+    scale = np.abs(reference.drift_exact(x, W, 0, cps)).max()
+    rows = []
+    names = [("float32 textbook recurrence X = w^k (X + x[t] - x[t-W])", "drift_f32_recurrence"),
+             ("float32 absolute-phase sum", "drift_f32_modulated"),
+             ("float32 absolute-phase, Neumaier-compensated", "drift_f32_neumaier"),
+             ("float64 absolute-phase, no re-anchoring", "drift_f64_modulated")]
+    exact = reference.drift_exact(x, W, 3, cps)
+    for label, name in names:
+        fn = getattr(_kernels, name)
+        got = fn(x, W, 3, cps)
+        err = np.abs(got - exact).max(axis=1) / scale
+        rows.append((label, *[f"{e:.1e}" for e in err]))
+    # ours: float64 + exact re-anchoring every 65536 frames, through the real kernel (bin 3 only)
+    sd = SlidingDFT((1, 16), np.float32, window=W, bands=[3], static_threshold=-1.0, chunk=4096)
+    errs, pos = [], 0
+    for c in cps:
+        while pos <= c:
+            k = min(4096, c + 1 - pos)
+            sd.push(x[pos : pos + k].reshape(k, 1, 16))
+            pos += k
+            sd.process([])
+        errs.append(np.abs(sd.state_coefficients().reshape(16) - exact[len(errs)]).max() / scale)
+    rows.append(("ours: float64 absolute-phase + exact re-anchoring every 65536", *[f"{e:.1e}" for e in errs]))
+    print(f"### Stability: bin 3 of W = {W}, 16 pixels of uniform [0, 1) noise, error relative to the "
+          "largest coefficient\n")
+    table(rows, ["recurrence", "after 10^4", "after 10^5", "after 10^6"])
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--frames", type=int, default=1000, help="frames of the 240x256 clip")
+    ap.add_argument("--big-frames", type=int, default=120, help="frames of the 1000x1024 clip")
+    ap.add_argument("--repeat", type=int, default=3, help="runs of each timing (the best is kept)")
+    ap.add_argument("--no-stability", action="store_true", help="skip the 10^6-frame stability table")
+    ap.add_argument("--quick", action="store_true", help="small sizes (a smoke test)")
+    a = ap.parse_args()
+    import numba
+
+    print(f"machine: {platform.machine()}, {os.cpu_count()} cores, {platform.python_version()}, numpy "
+          f"{np.__version__}, numba {numba.__version__} ({numba.get_num_threads()} threads); "
+          f"load average {os.getloadavg()[0]:.1f}\n")
+    if a.quick:
+        section_transform(200, 48, 64, np.uint16, 1, 5, "Paper configuration (quick: 64x48)")
+        section_bandpass(200, 24, 32, 1)
+        return 0
+    section_transform(a.frames, 240, 256, np.uint16, a.repeat, 30, "Paper configuration")
+    section_transform(a.big_frames, 1000, 1024, np.uint8, max(1, a.repeat - 1), 3, "1 MPixel")
+    section_bandpass(600, 120, 128, a.repeat)
+    section_static(a.repeat)
+    if not a.no_stability:
+        section_stability()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,779 @@
+"""Numba kernels of the TV-L1 solvers (imported on first use only: this
+module imports numba at the top, so nothing imports it at start-up).
+
+Every kernel has a plain numpy counterpart of the same name in
+:mod:`tvtools.aeiflow.reference`; the tests compare them. Conventions:
+
+* images are float32 ``(H, W)``; a *sampled image* ``img3`` is float32
+  ``(H, W, 3)`` holding the intensity and its x and y derivatives, so one
+  bilinear look-up gives all three;
+* positions are in array index units: x = column, y = row; look-ups clamp
+  to the image (replicated border);
+* flow components are separate float32 arrays (x, then y);
+* the TV dual iteration is Chambolle's, as in Zach et al.: forward
+  differences for the gradient, their negative adjoint for the divergence;
+* **tiles**: the image is cut into ``TILE`` x ``TILE`` tiles; an inner
+  loop only visits the tiles whose ``active`` flag is set, and after every
+  iteration a tile stays active only if it, or one of its 8 neighbours,
+  changed by more than ``tile_tol`` px (squared change above
+  ``tile_tol**2``). ``tile_tol < 0`` keeps every tile active (the exact
+  reference iteration). Frozen tiles keep their values and act as boundary
+  conditions for their active neighbours.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit, prange
+
+TILE = 16
+
+#: fastmath flags of the TV-L1 inner loops (reassociation, reciprocals, no NaN/Inf
+#: checks: their inputs are finite by construction); the tests bound the effect
+#: against the numpy references.
+FAST = {"nsz", "arcp", "contract", "afn", "reassoc"}
+
+
+# -- look-ups -----------------------------------------------------------------
+
+@njit(cache=True, inline="always")
+def _cell(x, n):
+    """Clamp a coordinate into [0, n-1] and return (i0, i1, frac)."""
+    if x <= 0.0:
+        return 0, 0, 0.0
+    if x >= n - 1:
+        return n - 1, n - 1, 0.0
+    i0 = int(x)
+    return i0, i0 + 1, x - i0
+
+
+@njit(cache=True, inline="always")
+def _sample3(img3, x, y):
+    """Bilinear look-up of the 3 channels of ``img3`` at (x, y)."""
+    h, w = img3.shape[0], img3.shape[1]
+    c0, c1, fx = _cell(x, w)
+    r0, r1, fy = _cell(y, h)
+    w00 = (1.0 - fx) * (1.0 - fy)
+    w01 = fx * (1.0 - fy)
+    w10 = (1.0 - fx) * fy
+    w11 = fx * fy
+    a = w00 * img3[r0, c0, 0] + w01 * img3[r0, c1, 0] + w10 * img3[r1, c0, 0] + w11 * img3[r1, c1, 0]
+    b = w00 * img3[r0, c0, 1] + w01 * img3[r0, c1, 1] + w10 * img3[r1, c0, 1] + w11 * img3[r1, c1, 1]
+    c = w00 * img3[r0, c0, 2] + w01 * img3[r0, c1, 2] + w10 * img3[r1, c0, 2] + w11 * img3[r1, c1, 2]
+    return a, b, c
+
+
+@njit(cache=True, parallel=True)
+def warp3(img3, fx, fy, out):
+    """``out[r, c, :] = img3`` sampled at (c + fx[r, c], r + fy[r, c])."""
+    h, w = fx.shape
+    for r in prange(h):
+        for c in range(w):
+            a, b, d = _sample3(img3, c + fx[r, c], r + fy[r, c])
+            out[r, c, 0] = a
+            out[r, c, 1] = b
+            out[r, c, 2] = d
+
+
+@njit(cache=True, parallel=True)
+def warp_channels(img, fx, fy, out):
+    """Bilinear warp of an (H, W, C) image: ``out[r, c] = img(c + fx, r + fy)``."""
+    h, w = fx.shape
+    nc = img.shape[2]
+    for r in prange(h):
+        for c in range(w):
+            c0, c1, ax = _cell(c + fx[r, c], w)
+            r0, r1, ay = _cell(r + fy[r, c], h)
+            for k in range(nc):
+                out[r, c, k] = ((1.0 - ax) * (1.0 - ay) * img[r0, c0, k] + ax * (1.0 - ay) * img[r0, c1, k]
+                                + (1.0 - ax) * ay * img[r1, c0, k] + ax * ay * img[r1, c1, k])
+
+
+@njit(cache=True, inline="always")
+def _bspline_taps(x, n):
+    """Cubic B-spline weights and the first of the 4 tap indices at x
+    (clamped into [0, n - 1]); taps outside the image are clamped (replicate)."""
+    if x < 0.0:
+        x = 0.0
+    elif x > n - 1:
+        x = n - 1.0
+    i = int(math.floor(x))
+    t = x - i
+    t2 = t * t
+    t3 = t2 * t
+    w0 = (1.0 - t) ** 3 / 6.0
+    w1 = (3.0 * t3 - 6.0 * t2 + 4.0) / 6.0
+    w2 = (-3.0 * t3 + 3.0 * t2 + 3.0 * t + 1.0) / 6.0
+    w3 = t3 / 6.0
+    return i - 1, w0, w1, w2, w3
+
+
+@njit(cache=True, parallel=True)
+def warp3_cubic(coef3, fx, fy, out):
+    """Cubic B-spline warp of the 3 channels: ``coef3`` holds each channel's
+    spline coefficients (``scipy.ndimage.spline_filter``, order 3);
+    ``out[r, c, :]`` = the spline at (c + fx, r + fy), coordinates clamped."""
+    h, w = fx.shape
+    for r in prange(h):
+        for c in range(w):
+            cx, a0, a1, a2, a3 = _bspline_taps(c + fx[r, c], w)
+            ry, b0, b1, b2, b3 = _bspline_taps(r + fy[r, c], h)
+            for k in range(3):
+                acc = 0.0
+                for j in range(4):
+                    rr = min(max(ry + j, 0), h - 1)
+                    wy = b0 if j == 0 else (b1 if j == 1 else (b2 if j == 2 else b3))
+                    row = (a0 * coef3[rr, min(max(cx, 0), w - 1), k]
+                           + a1 * coef3[rr, min(max(cx + 1, 0), w - 1), k]
+                           + a2 * coef3[rr, min(max(cx + 2, 0), w - 1), k]
+                           + a3 * coef3[rr, min(max(cx + 3, 0), w - 1), k])
+                    acc += wy * row
+                out[r, c, k] = acc
+
+
+# -- tiles --------------------------------------------------------------------
+
+@njit(cache=True)
+def _tile_list(active):
+    n = 0
+    for i in range(active.shape[0]):
+        for j in range(active.shape[1]):
+            if active[i, j]:
+                n += 1
+    out = np.empty((n, 2), np.int32)
+    k = 0
+    for i in range(active.shape[0]):
+        for j in range(active.shape[1]):
+            if active[i, j]:
+                out[k, 0] = i
+                out[k, 1] = j
+                k += 1
+    return out
+
+
+@njit(cache=True)
+def _update_active(tile_change, active, tol2):
+    """Active next = dilation (8-neighbourhood) of tiles that changed > tol2."""
+    nt, mt = active.shape
+    for i in range(nt):
+        for j in range(mt):
+            a = False
+            for di in range(-1, 2):
+                for dj in range(-1, 2):
+                    ii, jj = i + di, j + dj
+                    if 0 <= ii < nt and 0 <= jj < mt and tile_change[ii, jj] > tol2:
+                        a = True
+            active[i, j] = a
+
+
+# -- TV dual step (shared) -------------------------------------------------------
+
+@njit(cache=True, inline="always")
+def _div(p1, p2, r, c, h, w):
+    """Divergence of the dual field at (r, c): negative adjoint of the forward gradient."""
+    d = 0.0
+    if c < w - 1:
+        d += p1[r, c]
+    if c > 0:
+        d -= p1[r, c - 1]
+    if r < h - 1:
+        d += p2[r, c]
+    if r > 0:
+        d -= p2[r - 1, c]
+    return d
+
+
+@njit(cache=True, inline="always", fastmath=FAST)
+def _dual_update(u, p1, p2, r, c, h, w, step, g):
+    """Chambolle: p <- (p + step grad u) / (1 + step |grad u| / g), step =
+    tau / theta; g in (0, 1] the local weight of the TV (1: plain TV; the
+    dual variable is then confined to |p| <= g)."""
+    gx = u[r, c + 1] - u[r, c] if c < w - 1 else 0.0
+    gy = u[r + 1, c] - u[r, c] if r < h - 1 else 0.0
+    ng = 1.0 + step * math.sqrt(gx * gx + gy * gy) / g
+    p1[r, c] = (p1[r, c] + step * gx) / ng
+    p2[r, c] = (p2[r, c] + step * gy) / ng
+
+
+@njit(cache=True, parallel=True, fastmath=FAST)
+def _dual_pass(tiles, us, ps, step, gs):
+    """p update of every component in ``us`` (list of arrays) on the tiles,
+    with TV weights ``gs`` (one (H, W) array per component)."""
+    h, w = us[0].shape
+    for k in prange(tiles.shape[0]):
+        r0 = tiles[k, 0] * TILE
+        c0 = tiles[k, 1] * TILE
+        for r in range(r0, min(r0 + TILE, h)):
+            for c in range(c0, min(c0 + TILE, w)):
+                for m in range(len(us)):
+                    _dual_update(us[m], ps[2 * m], ps[2 * m + 1], r, c, h, w, step, gs[m][r, c])
+
+
+# -- two-frame TV-L1: thresholding step + TV step --------------------------------
+
+@njit(cache=True, parallel=True, fastmath=FAST)
+def _tvl1_pass_a(tiles, rho_c, gx, gy, u1, u2, p11, p12, p21, p22, lt, theta, tile_change):
+    h, w = u1.shape
+    total = 0.0
+    for k in prange(tiles.shape[0]):
+        r0 = tiles[k, 0] * TILE
+        c0 = tiles[k, 1] * TILE
+        mx = 0.0
+        acc = 0.0
+        for r in range(r0, min(r0 + TILE, h)):
+            for c in range(c0, min(c0 + TILE, w)):
+                a = gx[r, c]
+                b = gy[r, c]
+                x1 = u1[r, c]
+                x2 = u2[r, c]
+                rho = rho_c[r, c] + a * x1 + b * x2
+                g2 = a * a + b * b
+                if rho < -lt * g2:
+                    d1 = lt * a
+                    d2 = lt * b
+                elif rho > lt * g2:
+                    d1 = -lt * a
+                    d2 = -lt * b
+                elif g2 > 1e-10:
+                    d1 = -rho * a / g2
+                    d2 = -rho * b / g2
+                else:
+                    d1 = 0.0
+                    d2 = 0.0
+                n1 = x1 + d1 + theta * _div(p11, p12, r, c, h, w)
+                n2 = x2 + d2 + theta * _div(p21, p22, r, c, h, w)
+                ch = (n1 - x1) * (n1 - x1) + (n2 - x2) * (n2 - x2)
+                u1[r, c] = n1
+                u2[r, c] = n2
+                acc += ch
+                if ch > mx:
+                    mx = ch
+        tile_change[tiles[k, 0], tiles[k, 1]] = mx
+        total += acc
+    return total
+
+
+@njit(cache=True)
+def tvl1_inner(rho_c, gx, gy, u1, u2, p11, p12, p21, p22, lt, theta, tau, n_iter, tol, tile_tol, active, g):
+    """The inner iterations of one warp of two-frame TV-L1 (Zach et al.).
+
+    The data term is linearised: rho(u) = rho_c + gx u1 + gy u2. Each
+    iteration: thresholding step v = TH(u) (closed form with weight
+    ``lt`` = theta / alpha), TV step u = v + theta div p, dual step
+    p <- (p + tau/theta grad u) / (1 + tau/theta |grad u|). Stops after
+    ``n_iter`` iterations or when the mean squared update falls below
+    ``tol**2``. ``active`` (uint8 tiles) is updated in place. Returns
+    (iterations done, tile-iterations visited).
+    """
+    h, w = u1.shape
+    tile_change = np.zeros(active.shape, np.float64)
+    us = [u1, u2]
+    ps = [p11, p12, p21, p22]
+    gs = [g, g]
+    step = tau / theta
+    tol2 = tol * tol
+    ttol2 = tile_tol * tile_tol
+    visited = 0
+    it = 0
+    while it < n_iter:
+        if tile_tol < 0:
+            active[:, :] = 1
+        tiles = _tile_list(active)
+        if tiles.shape[0] == 0:
+            break
+        visited += tiles.shape[0]
+        tile_change[:, :] = 0.0
+        total = _tvl1_pass_a(tiles, rho_c, gx, gy, u1, u2, p11, p12, p21, p22, lt, theta, tile_change)
+        _dual_pass(tiles, us, ps, step, gs)
+        it += 1
+        if tile_tol >= 0:
+            _update_active(tile_change, active, ttol2)
+        if total / (h * w) < tol2:
+            break
+    return it, visited
+
+
+# -- AEI: linearisation of the data terms ----------------------------------------
+
+# coefficient layout of the (H, W, 12) array: the residuals as affine
+# functions of the absolute unknowns,
+#   r1 = B_pred - B  ~ k[0] + k[1] w1x + k[2] w1y + k[3] w2x + k[4] w2y + k[5] s
+#   r2 = I1(p1(s)) - I2(p2(s)) ~ k[6] + k[7] w1x + ... + k[11] s
+
+@njit(cache=True, parallel=True)
+def aei_linearise(img1, img2, blur, w1x, w1y, w2x, w2y, s, tau1, tau2, spacing, active, coef):
+    """Linearise Eq. 10 (blur data term) and Eq. 11 (brightness constancy)
+    around the current (w1, w2, s) on the active tiles.
+
+    B_pred(x) = int_{tau1}^{tau1+s} I1(x - t w1) dt + int_{tau2}^{tau2+1-s} I2(x + t w2) dt   (Eq. 7, 8)
+
+    by the midpoint rule on sub-intervals of at most ``spacing`` px of path;
+    dB/dw1 = -int t grad I1 dt, dB/dw2 = +int t grad I2 dt, dB/ds = r2 (the
+    fundamental theorem of calculus: the paper's remark that d/ds of Eq. 6
+    is brightness constancy). Writes ``coef`` (H, W, 12).
+    """
+    h, w = blur.shape
+    tiles = _tile_list(active)
+    for k in prange(tiles.shape[0]):
+        r0 = tiles[k, 0] * TILE
+        c0 = tiles[k, 1] * TILE
+        for r in range(r0, min(r0 + TILE, h)):
+            for c in range(c0, min(c0 + TILE, w)):
+                ax = w1x[r, c]
+                ay = w1y[r, c]
+                bx = w2x[r, c]
+                by = w2y[r, c]
+                sv = s[r, c]
+                # part seen in I1: t in [tau1, tau1 + s]
+                len1 = sv * math.sqrt(ax * ax + ay * ay)
+                n1 = max(1, int(math.ceil(len1 / spacing)))
+                dt = sv / n1
+                b1 = 0.0
+                d1x = 0.0
+                d1y = 0.0
+                for q in range(n1):
+                    t = tau1 + (q + 0.5) * dt
+                    v, gx, gy = _sample3(img1, c - t * ax, r - t * ay)
+                    b1 += v
+                    d1x -= t * gx
+                    d1y -= t * gy
+                b1 *= dt
+                d1x *= dt
+                d1y *= dt
+                # part seen in I2: t in [tau2, tau2 + 1 - s]
+                sm = 1.0 - sv
+                len2 = sm * math.sqrt(bx * bx + by * by)
+                n2 = max(1, int(math.ceil(len2 / spacing)))
+                dt = sm / n2
+                b2 = 0.0
+                d2x = 0.0
+                d2y = 0.0
+                for q in range(n2):
+                    t = tau2 + (q + 0.5) * dt
+                    v, gx, gy = _sample3(img2, c + t * bx, r + t * by)
+                    b2 += v
+                    d2x += t * gx
+                    d2y += t * gy
+                b2 *= dt
+                d2x *= dt
+                d2y *= dt
+                # brightness constancy at the moment s
+                t1 = tau1 + sv
+                t2 = tau2 + sm
+                e1, g1x, g1y = _sample3(img1, c - t1 * ax, r - t1 * ay)
+                e2, g2x, g2y = _sample3(img2, c + t2 * bx, r + t2 * by)
+                rb = e1 - e2
+                r1 = b1 + b2 - blur[r, c]
+                # r2 derivatives
+                q1x = -t1 * g1x
+                q1y = -t1 * g1y
+                q2x = -t2 * g2x
+                q2y = -t2 * g2y
+                qs = -(ax * g1x + ay * g1y) + (bx * g2x + by * g2y)
+                coef[r, c, 0] = r1 - d1x * ax - d1y * ay - d2x * bx - d2y * by - rb * sv
+                coef[r, c, 1] = d1x
+                coef[r, c, 2] = d1y
+                coef[r, c, 3] = d2x
+                coef[r, c, 4] = d2y
+                coef[r, c, 5] = rb
+                coef[r, c, 6] = rb - q1x * ax - q1y * ay - q2x * bx - q2y * by - qs * sv
+                coef[r, c, 7] = q1x
+                coef[r, c, 8] = q1y
+                coef[r, c, 9] = q2x
+                coef[r, c, 10] = q2y
+                coef[r, c, 11] = qs
+
+
+# -- AEI: pointwise step by descent on the regularised L1 -----------------------
+
+@njit(cache=True, inline="always")
+def _irls2(k1, a1, a2, k2, b1, b2, lam, inv_c, ux, uy, vx, vy, eps2, n_irls):
+    """argmin_v |k1 + a.v|_eps + lam |k2 + b.v|_eps + |v - u|^2 / (2c),
+    |z|_eps = sqrt(z^2 + eps^2), by iteratively reweighted least squares: a
+    majorise-minimise descent (every step lowers the objective), from v."""
+    for _ in range(n_irls):
+        z1 = k1 + a1 * vx + a2 * vy
+        z2 = k2 + b1 * vx + b2 * vy
+        o1 = 1.0 / math.sqrt(z1 * z1 + eps2)
+        o2 = lam / math.sqrt(z2 * z2 + eps2)
+        m11 = o1 * a1 * a1 + o2 * b1 * b1 + inv_c
+        m12 = o1 * a1 * a2 + o2 * b1 * b2
+        m22 = o1 * a2 * a2 + o2 * b2 * b2 + inv_c
+        f1 = -o1 * k1 * a1 - o2 * k2 * b1 + inv_c * ux
+        f2 = -o1 * k1 * a2 - o2 * k2 * b2 + inv_c * uy
+        det = m11 * m22 - m12 * m12
+        vx = (m22 * f1 - m12 * f2) / det
+        vy = (m11 * f2 - m12 * f1) / det
+    return vx, vy
+
+
+@njit(cache=True, inline="always")
+def _irls1(k1, a, k2, b, lam, inv_c, u, v, eps2, n_irls):
+    for _ in range(n_irls):
+        z1 = k1 + a * v
+        z2 = k2 + b * v
+        o1 = 1.0 / math.sqrt(z1 * z1 + eps2)
+        o2 = lam / math.sqrt(z2 * z2 + eps2)
+        v = (-o1 * k1 * a - o2 * k2 * b + inv_c * u) / (o1 * a * a + o2 * b * b + inv_c)
+    return v
+
+
+@njit(cache=True, parallel=True)
+def _aei_pass_w(tiles, coef, which, ux, uy, vx, vy, ox, oy, s, p1, p2, p3, p4, lam, inv_c, theta, eps2, n_irls,
+                tile_change):
+    h, w = ux.shape
+    if which == 1:
+        ia, ib, io = 1, 7, 3   # own coefficients of r1, r2; the other flow's r1 index
+    else:
+        ia, ib, io = 3, 9, 1
+    total = 0.0
+    for k in prange(tiles.shape[0]):
+        r0 = tiles[k, 0] * TILE
+        c0 = tiles[k, 1] * TILE
+        mx = 0.0
+        acc = 0.0
+        for r in range(r0, min(r0 + TILE, h)):
+            for c in range(c0, min(c0 + TILE, w)):
+                cf = coef[r, c]
+                sv = s[r, c]
+                k1 = cf[0] + cf[io] * ox[r, c] + cf[io + 1] * oy[r, c] + cf[5] * sv
+                k2 = cf[6] + cf[io + 6] * ox[r, c] + cf[io + 7] * oy[r, c] + cf[11] * sv
+                x0 = ux[r, c]
+                y0 = uy[r, c]
+                nx, ny = _irls2(k1, cf[ia], cf[ia + 1], k2, cf[ib], cf[ib + 1], lam, inv_c, x0, y0,
+                                vx[r, c], vy[r, c], eps2, n_irls)
+                vx[r, c] = nx
+                vy[r, c] = ny
+                n1 = nx + theta * _div(p1, p2, r, c, h, w)
+                n2 = ny + theta * _div(p3, p4, r, c, h, w)
+                ch = (n1 - x0) * (n1 - x0) + (n2 - y0) * (n2 - y0)
+                ux[r, c] = n1
+                uy[r, c] = n2
+                acc += ch
+                if ch > mx:
+                    mx = ch
+        tile_change[tiles[k, 0], tiles[k, 1]] = mx
+        total += acc
+    return total
+
+
+@njit(cache=True, parallel=True)
+def _aei_pass_s(tiles, coef, w1x, w1y, w2x, w2y, us, vs, p1, p2, lam, inv_c, theta, eps2, n_irls, tile_change):
+    h, w = us.shape
+    total = 0.0
+    for k in prange(tiles.shape[0]):
+        r0 = tiles[k, 0] * TILE
+        c0 = tiles[k, 1] * TILE
+        mx = 0.0
+        acc = 0.0
+        for r in range(r0, min(r0 + TILE, h)):
+            for c in range(c0, min(c0 + TILE, w)):
+                cf = coef[r, c]
+                ax = w1x[r, c]
+                ay = w1y[r, c]
+                bx = w2x[r, c]
+                by = w2y[r, c]
+                k1 = cf[0] + cf[1] * ax + cf[2] * ay + cf[3] * bx + cf[4] * by
+                k2 = cf[6] + cf[7] * ax + cf[8] * ay + cf[9] * bx + cf[10] * by
+                x0 = us[r, c]
+                v = _irls1(k1, cf[5], k2, cf[11], lam, inv_c, x0, vs[r, c], eps2, n_irls)
+                v = min(1.0, max(0.0, v))
+                vs[r, c] = v
+                if theta > 0:
+                    n = v + theta * _div(p1, p2, r, c, h, w)
+                    n = min(1.0, max(0.0, n))
+                else:
+                    n = v
+                ch = (n - x0) * (n - x0)
+                us[r, c] = n
+                acc += ch
+                if ch > mx:
+                    mx = ch
+        tile_change[tiles[k, 0], tiles[k, 1]] = mx
+        total += acc
+    return total
+
+
+@njit(cache=True)
+def aei_inner_w(coef, which, ux, uy, vx, vy, ox, oy, s, p1, p2, p3, p4, lam, inv_c, theta, tau, eps, n_irls,
+                n_iter, tol, tile_tol, active, g):
+    """Inner iterations for flow ``which`` (1: w1, 2: w2) with the other
+    flow (ox, oy) and s fixed: pointwise step (IRLS descent on the
+    eps-regularised L1, warm-started from v), TV step u = v + theta div p,
+    Chambolle dual step. Returns (iterations, tile-iterations visited)."""
+    h, w = ux.shape
+    tile_change = np.zeros(active.shape, np.float64)
+    us = [ux, uy]
+    ps = [p1, p2, p3, p4]
+    gs = [g, g]
+    step = tau / theta
+    eps2 = eps * eps
+    tol2 = tol * tol
+    ttol2 = tile_tol * tile_tol
+    visited = 0
+    it = 0
+    while it < n_iter:
+        if tile_tol < 0:
+            active[:, :] = 1
+        tiles = _tile_list(active)
+        if tiles.shape[0] == 0:
+            break
+        visited += tiles.shape[0]
+        tile_change[:, :] = 0.0
+        total = _aei_pass_w(tiles, coef, which, ux, uy, vx, vy, ox, oy, s, p1, p2, p3, p4, lam, inv_c, theta,
+                            eps2, n_irls, tile_change)
+        _dual_pass(tiles, us, ps, step, gs)
+        it += 1
+        if tile_tol >= 0:
+            _update_active(tile_change, active, ttol2)
+        if total / (h * w) < tol2:
+            break
+    return it, visited
+
+
+@njit(cache=True)
+def aei_inner_s(coef, w1x, w1y, w2x, w2y, us, vs, p1, p2, lam, inv_c, theta, tau, eps, n_irls, n_iter, tol,
+                tile_tol, active, g):
+    """Inner iterations for the occlusion time s in [0, 1] (flows fixed);
+    ``theta = 0`` means no TV on s (beta = 0: the pointwise minimiser)."""
+    h, w = us.shape
+    tile_change = np.zeros(active.shape, np.float64)
+    ulist = [us]
+    ps = [p1, p2]
+    step = tau / theta if theta > 0 else 0.0
+    eps2 = eps * eps
+    tol2 = tol * tol
+    ttol2 = tile_tol * tile_tol
+    visited = 0
+    it = 0
+    while it < n_iter:
+        if tile_tol < 0:
+            active[:, :] = 1
+        tiles = _tile_list(active)
+        if tiles.shape[0] == 0:
+            break
+        visited += tiles.shape[0]
+        tile_change[:, :] = 0.0
+        total = _aei_pass_s(tiles, coef, w1x, w1y, w2x, w2y, us, vs, p1, p2, lam, inv_c, theta, eps2, n_irls,
+                            tile_change)
+        if theta > 0:
+            _dual_pass(tiles, ulist, ps, step, [g])
+        it += 1
+        if tile_tol >= 0:
+            _update_active(tile_change, active, ttol2)
+        if total / (h * w) < tol2:
+            break
+    return it, visited
+
+
+# -- median filter -----------------------------------------------------------------
+
+@njit(cache=True, inline="always")
+def _select(buf, n, k):
+    """The k-th smallest of buf[:n] (quickselect, median-of-three pivots; reorders buf)."""
+    lo = 0
+    hi = n - 1
+    while hi > lo:
+        mid = (lo + hi) // 2
+        a, b, c = buf[lo], buf[mid], buf[hi]
+        if a > b:
+            a, b = b, a
+        if b > c:
+            b = c
+            if a > b:
+                b = a
+        pivot = b
+        i = lo
+        j = hi
+        while i <= j:
+            while buf[i] < pivot:
+                i += 1
+            while buf[j] > pivot:
+                j -= 1
+            if i <= j:
+                t = buf[i]
+                buf[i] = buf[j]
+                buf[j] = t
+                i += 1
+                j -= 1
+        if k <= j:
+            hi = j
+        elif k >= i:
+            lo = i
+        else:
+            return buf[k]
+    return buf[k]
+
+
+@njit(cache=True, parallel=True)
+def median_filter(u, radius, out):
+    """Median over the (2 radius + 1)^2 window, clipped at the border (the
+    window shrinks; with an even count the mean of the two middle values)."""
+    h, w = u.shape
+    n = (2 * radius + 1) ** 2
+    for r in prange(h):
+        buf = np.empty(n, np.float32)
+        r0 = max(0, r - radius)
+        r1 = min(h, r + radius + 1)
+        for c in range(w):
+            m = 0
+            for i in range(r0, r1):
+                for j in range(max(0, c - radius), min(w, c + radius + 1)):
+                    buf[m] = u[i, j]
+                    m += 1
+            if m % 2:
+                out[r, c] = _select(buf, m, m // 2)
+            else:
+                hi = _select(buf, m, m // 2)
+                lo = buf[0]
+                for q in range(1, m // 2):
+                    if buf[q] > lo:
+                        lo = buf[q]
+                out[r, c] = 0.5 * (lo + hi)
+
+
+# -- AEI: exact data term of s on a grid (the s search) -------------------------
+
+@njit(cache=True, parallel=True)
+def aei_s_table(img1, img2, blur, w1x, w1y, w2x, w2y, tau1, tau2, spacing, lam, eps, active, table):
+    """``table[r, c, k]`` = |B_pred(s_k) - B|_eps + lam |I1(p1(s_k)) - I2(p2(s_k))|_eps
+    for s_k = k / K (K = table.shape[2] - 1), the flows fixed: the exact
+    (not linearised) data term of Eq. 10 + Eq. 11 as a function of s. The
+    path integrals by the trapezoid rule on sub-intervals of at most
+    ``spacing`` px, accumulated once along each whole path."""
+    h, w = blur.shape
+    nk = table.shape[2] - 1
+    eps2 = eps * eps
+    tiles = _tile_list(active)
+    for k in prange(tiles.shape[0]):
+        r0 = tiles[k, 0] * TILE
+        c0 = tiles[k, 1] * TILE
+        f1 = np.empty(nk + 1)
+        e1 = np.empty(nk + 1)
+        f2 = np.empty(nk + 1)
+        e2 = np.empty(nk + 1)
+        for r in range(r0, min(r0 + TILE, h)):
+            for c in range(c0, min(c0 + TILE, w)):
+                for part in range(2):
+                    if part == 0:
+                        vx = -w1x[r, c]
+                        vy = -w1y[r, c]
+                        tau = tau1
+                        img = img1
+                        f = f1
+                        e = e1
+                    else:
+                        vx = w2x[r, c]
+                        vy = w2y[r, c]
+                        tau = tau2
+                        img = img2
+                        f = f2
+                        e = e2
+                    m = max(1, int(math.ceil(math.sqrt(vx * vx + vy * vy) / (nk * spacing))))
+                    dt = 1.0 / (nk * m)
+                    t = tau
+                    prev, _, _ = _sample3(img, c + t * vx, r + t * vy)
+                    e[0] = prev
+                    f[0] = 0.0
+                    acc = 0.0
+                    for j in range(1, nk + 1):
+                        for q in range(m):
+                            t = tau + ((j - 1) * m + q + 1) * dt
+                            cur, _, _ = _sample3(img, c + t * vx, r + t * vy)
+                            acc += 0.5 * (prev + cur) * dt
+                            prev = cur
+                        f[j] = acc
+                        e[j] = prev
+                b = blur[r, c]
+                for j in range(nk + 1):
+                    z1 = f1[j] + f2[nk - j] - b
+                    z2 = e1[j] - e2[nk - j]
+                    table[r, c, j] = math.sqrt(z1 * z1 + eps2) + lam * math.sqrt(z2 * z2 + eps2)
+
+
+@njit(cache=True, inline="always")
+def _s_search(tab, u, inv_c):
+    """argmin over s in [0, 1] of D(s) + (s - u)^2 inv_c / 2, D piecewise linear
+    through the table's values at s_k = k / K: the exact minimiser of each
+    segment (a quadratic plus a line), best segment wins."""
+    nk = tab.shape[0] - 1
+    best = 0.0
+    bestv = 1e300
+    for j in range(nk):
+        a = j / nk
+        bnd = (j + 1) / nk
+        slope = (tab[j + 1] - tab[j]) * nk
+        # minimiser of tab[j] + slope (s - a) + inv_c/2 (s - u)^2 on [a, b]
+        s = u - slope / inv_c
+        if s < a:
+            s = a
+        elif s > bnd:
+            s = bnd
+        v = tab[j] + slope * (s - a) + 0.5 * inv_c * (s - u) * (s - u)
+        if v < bestv:
+            bestv = v
+            best = s
+    return best
+
+
+@njit(cache=True, parallel=True)
+def _aei_pass_s_search(tiles, table, us, vs, p1, p2, inv_c, theta, tile_change):
+    h, w = us.shape
+    total = 0.0
+    for k in prange(tiles.shape[0]):
+        r0 = tiles[k, 0] * TILE
+        c0 = tiles[k, 1] * TILE
+        mx = 0.0
+        acc = 0.0
+        for r in range(r0, min(r0 + TILE, h)):
+            for c in range(c0, min(c0 + TILE, w)):
+                x0 = us[r, c]
+                v = _s_search(table[r, c], x0, inv_c)
+                vs[r, c] = v
+                if theta > 0:
+                    n = v + theta * _div(p1, p2, r, c, h, w)
+                    n = min(1.0, max(0.0, n))
+                else:
+                    n = v
+                ch = (n - x0) * (n - x0)
+                us[r, c] = n
+                acc += ch
+                if ch > mx:
+                    mx = ch
+        tile_change[tiles[k, 0], tiles[k, 1]] = mx
+        total += acc
+    return total
+
+
+@njit(cache=True)
+def aei_inner_s_search(table, us, vs, p1, p2, inv_c, theta, tau, n_iter, tol, tile_tol, active, g):
+    """Inner iterations for s with the exact tabulated data term (see
+    :func:`aei_s_table`); otherwise as :func:`aei_inner_s`."""
+    h, w = us.shape
+    tile_change = np.zeros(active.shape, np.float64)
+    ulist = [us]
+    ps = [p1, p2]
+    step = tau / theta if theta > 0 else 0.0
+    tol2 = tol * tol
+    ttol2 = tile_tol * tile_tol
+    visited = 0
+    it = 0
+    while it < n_iter:
+        if tile_tol < 0:
+            active[:, :] = 1
+        tiles = _tile_list(active)
+        if tiles.shape[0] == 0:
+            break
+        visited += tiles.shape[0]
+        tile_change[:, :] = 0.0
+        total = _aei_pass_s_search(tiles, table, us, vs, p1, p2, inv_c, theta, tile_change)
+        if theta > 0:
+            _dual_pass(tiles, ulist, ps, step, [g])
+        it += 1
+        if tile_tol >= 0:
+            _update_active(tile_change, active, ttol2)
+        if total / (h * w) < tol2:
+            break
+    return it, visited

@@ -1,0 +1,286 @@
+"""The coarse-to-fine TV-L1 solvers: two-frame (Zach et al.) and AEI (Sellent et al.).
+
+Both share the pyramid, the warping loop, Chambolle's dual TV step, the
+stopping rules and the tile skipping; they differ in the pointwise step:
+Zach's closed-form thresholding for the single linearised residual of two
+frames, and a descent on the eps-regularised L1 for the two residuals of
+AEI (the paper's choice, Sect. V-B), applied to w1, w2 and s in turn.
+
+Inputs here are already normalised float32 images; see :mod:`.api`.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import pyramid as pyr
+from .params import Params
+
+TILE = 16
+
+
+def backend(name: str = "numba"):
+    """The kernels: ``"numba"`` (compiled, parallel) or ``"numpy"`` (the references)."""
+    if name == "numba":
+        from . import _kernels
+
+        return _kernels
+    if name == "numpy":
+        from . import reference
+
+        return reference
+    raise ValueError(f"unknown backend {name!r} (numba or numpy)")
+
+
+@dataclass
+class LevelStats:
+    """What one pyramid level cost: size, warps and inner iterations done,
+    the fraction of tile-iterations actually visited (tile skipping)."""
+
+    size: tuple[int, int]
+    warps: int = 0
+    iterations: int = 0
+    visited: int = 0
+    possible: int = 0
+    seconds: float = 0.0
+
+    @property
+    def visited_fraction(self) -> float:
+        return self.visited / self.possible if self.possible else 1.0
+
+
+@dataclass
+class SolveInfo:
+    levels: list[LevelStats] = field(default_factory=list)
+    seconds: float = 0.0
+
+    @property
+    def visited_fraction(self) -> float:
+        """Tile-iterations visited over those a full iteration would visit, weighted by tile area."""
+        v = sum(s.visited * s.size[0] * s.size[1] / max(1, _ntiles(s.size)) for s in self.levels)
+        p = sum(s.possible * s.size[0] * s.size[1] / max(1, _ntiles(s.size)) for s in self.levels)
+        return v / p if p else 1.0
+
+    def summary(self) -> str:
+        parts = [f"{s.size[1]}x{s.size[0]}: {s.warps} warps, {s.iterations} it, "
+                 f"{100 * s.visited_fraction:.0f}% tiles" for s in self.levels]
+        return "; ".join(parts)
+
+
+def _ntiles(size):
+    return ((size[0] + TILE - 1) // TILE) * ((size[1] + TILE - 1) // TILE)
+
+
+def _tiles_shape(size):
+    return ((size[0] + TILE - 1) // TILE, (size[1] + TILE - 1) // TILE)
+
+
+def _tile_max(a: np.ndarray, shape) -> np.ndarray:
+    """Per-tile maximum of a (H, W) array."""
+    h, w = a.shape
+    th, tw = shape
+    pad = np.zeros((th * TILE, tw * TILE), a.dtype)
+    pad[:h, :w] = a
+    return pad.reshape(th, TILE, tw, TILE).max(axis=(1, 3))
+
+
+def _dilate(m: np.ndarray) -> np.ndarray:
+    out = m.copy()
+    out[1:, :] |= m[:-1, :]
+    out[:-1, :] |= m[1:, :]
+    out[:, 1:] |= out[:, :-1].copy()
+    out[:, :-1] |= out[:, 1:].copy()
+    return out
+
+
+def _levels(shape, p: Params) -> list[tuple[int, int]]:
+    n = p.levels if p.levels is not None else pyr.choose_levels(shape, p.factor, p.max_motion, p.min_size)
+    # never let a level fall below 4 px: the derivative stencils need room
+    sizes = pyr.level_sizes(shape, p.factor, n)
+    return [s for s in sizes if min(s) >= 4] or [shape]
+
+
+def _zeros(size, n):
+    return [np.zeros(size, np.float32) for _ in range(n)]
+
+
+def _median(K, u: np.ndarray, radius: int) -> np.ndarray:
+    out = np.empty_like(u)
+    K.median_filter(u, radius, out)
+    return out
+
+
+def edge_weight(img: np.ndarray, a: float, b: float) -> np.ndarray:
+    """TV weight g = exp(-a |grad I|^b) in (0, 1] (1 where the image is flat;
+    a = 0: plain TV). Motion discontinuities cost less across image edges."""
+    if a <= 0:
+        return np.ones(img.shape, np.float32)
+    gx, gy = pyr.gradient(img)
+    g = np.exp(-a * np.hypot(gx, gy) ** b)
+    return np.ascontiguousarray(np.maximum(g, 1e-3), np.float32)
+
+
+# -- two-frame TV-L1 ---------------------------------------------------------------
+
+def solve_tvl1(i0: np.ndarray, i1: np.ndarray, p: Params, init: np.ndarray | None = None,
+               kernels: str = "numba") -> tuple[np.ndarray, SolveInfo]:
+    """Flow (H, W, 2) (dx, dy) px with i0(x) = i1(x + u(x)), and the stats."""
+    K = backend(kernels)
+    t_start = time.perf_counter()
+    shape = i0.shape
+    sizes = _levels(shape, p)
+    p0 = pyr.build(i0, sizes, p.factor, p.presmooth)
+    p1 = pyr.build(i1, sizes, p.factor, p.presmooth)
+    info = SolveInfo()
+    coarse = sizes[-1]
+    if init is not None:
+        u1 = pyr.resize(init[..., 0], coarse) * np.float32(coarse[1] / shape[1])
+        u2 = pyr.resize(init[..., 1], coarse) * np.float32(coarse[0] / shape[0])
+    else:
+        u1, u2 = _zeros(coarse, 2)
+    lt = p.theta / p.alpha
+    for lev in range(len(sizes) - 1, -1, -1):
+        t_lev = time.perf_counter()
+        size = sizes[lev]
+        if u1.shape != size:
+            u1, u2 = pyr.upsample_flow(u1, u2, size)
+        u1 = np.ascontiguousarray(u1, np.float32)
+        u2 = np.ascontiguousarray(u2, np.float32)
+        stats = LevelStats(size)
+        img0 = p0[lev]
+        img3 = pyr.with_gradient(p1[lev])
+        cubic = p.interp == "cubic" and min(size) >= 4
+        if cubic:
+            img3 = pyr.spline_coefficients(img3)
+        g = edge_weight(img0, p.edge, p.edge_power)
+        warped = np.empty_like(img3)
+        duals = _zeros(size, 4)
+        active = np.ones(_tiles_shape(size), np.uint8)
+        for _ in range(p.warps):
+            (K.warp3_cubic if cubic else K.warp3)(img3, u1, u2, warped)
+            gx = np.ascontiguousarray(warped[..., 1])
+            gy = np.ascontiguousarray(warped[..., 2])
+            rho_c = (warped[..., 0] - gx * u1 - gy * u2 - img0).astype(np.float32)
+            b1, b2 = u1.copy(), u2.copy()
+            it, vis = K.tvl1_inner(rho_c, gx, gy, u1, u2, *duals, lt, p.theta, p.tau, p.iterations, p.tol,
+                                   p.tile_tol, active, g)
+            stats.iterations += it
+            stats.visited += vis
+            stats.possible += it * active.size
+            if p.median:
+                m1, m2 = _median(K, u1, p.median), _median(K, u2, p.median)
+                if p.tile_tol >= 0:
+                    moved = _tile_max(np.abs(m1 - u1) + np.abs(m2 - u2), active.shape) > p.tile_tol
+                    active |= _dilate(moved).astype(np.uint8)
+                u1, u2 = m1, m2
+            stats.warps += 1
+            change = float(np.mean((u1 - b1) ** 2 + (u2 - b2) ** 2))
+            if change < p.level_tol ** 2 or (p.tile_tol >= 0 and not active.any()):
+                break
+        stats.seconds = time.perf_counter() - t_lev
+        info.levels.append(stats)
+    info.seconds = time.perf_counter() - t_start
+    return np.stack([u1, u2], axis=-1), info
+
+
+# -- AEI ---------------------------------------------------------------------------
+
+@dataclass
+class AEIState:
+    """The unknowns at one level (float32 (H, W) each)."""
+
+    w1x: np.ndarray
+    w1y: np.ndarray
+    w2x: np.ndarray
+    w2y: np.ndarray
+    s: np.ndarray
+
+    def arrays(self):
+        return self.w1x, self.w1y, self.w2x, self.w2y, self.s
+
+
+def solve_aei(i1: np.ndarray, blur: np.ndarray, i2: np.ndarray, tau1: float, tau2: float, p: Params,
+              kernels: str = "numba") -> tuple[AEIState, SolveInfo]:
+    """w1, w2 (px per long exposure, in the long image's frame) and s in [0, 1].
+
+    Minimises Eq. 13 over a pyramid of factor ``p.factor``: s = 0.5 and
+    w = 0 at the coarsest level; at each level up to ``p.warps`` warps; at
+    each warp the data terms are re-linearised (Eq. 10, 11 along the linear
+    paths Eq. 8 with the gaps of Eq. 7) and w1, w2, s are updated in turn,
+    each by up to ``p.iterations`` alternations of the pointwise step (17)
+    and the TV step (16).
+    """
+    K = backend(kernels)
+    t_start = time.perf_counter()
+    shape = i1.shape
+    sizes = _levels(shape, p)
+    py1 = pyr.build(i1, sizes, p.factor, p.presmooth)
+    pyb = pyr.build(blur, sizes, p.factor, p.presmooth)
+    py2 = pyr.build(i2, sizes, p.factor, p.presmooth)
+    info = SolveInfo()
+    coarse = sizes[-1]
+    st = AEIState(*_zeros(coarse, 4), np.full(coarse, 0.5, np.float32))
+    inv_c = p.alpha / p.theta
+    inv_cs = p.beta / p.theta if p.beta > 0 else 1e-6
+    theta_s = p.theta if p.beta > 0 else 0.0
+    search = p.s_step == "search"
+    for lev in range(len(sizes) - 1, -1, -1):
+        t_lev = time.perf_counter()
+        size = sizes[lev]
+        if st.s.shape != size:
+            w1x, w1y = pyr.upsample_flow(st.w1x, st.w1y, size)
+            w2x, w2y = pyr.upsample_flow(st.w2x, st.w2y, size)
+            st = AEIState(w1x, w1y, w2x, w2y, np.clip(pyr.resize(st.s, size), 0, 1))
+        st = AEIState(*(np.ascontiguousarray(a, np.float32) for a in st.arrays()))
+        stats = LevelStats(size)
+        img1 = pyr.with_gradient(py1[lev])
+        img2 = pyr.with_gradient(py2[lev])
+        bl = np.ascontiguousarray(pyb[lev], np.float32)
+        g1 = edge_weight(py1[lev], p.edge, p.edge_power)
+        g2 = edge_weight(py2[lev], p.edge, p.edge_power)
+        gs = np.ones(size, np.float32)
+        coef = np.zeros(size + (12,), np.float32)
+        table = np.zeros(size + (p.s_grid + 1,), np.float32) if search else None
+        d1, d2, ds = _zeros(size, 4), _zeros(size, 4), _zeros(size, 2)
+        v1x, v1y, v2x, v2y, vs = (a.copy() for a in st.arrays())
+        active = np.ones(_tiles_shape(size), np.uint8)
+        for _ in range(p.warps):
+            before = [a.copy() for a in st.arrays()]
+            K.aei_linearise(img1, img2, bl, *st.arrays(), tau1, tau2, p.spacing, active, coef)
+            a1, a2, a3 = active.copy(), active.copy(), active.copy()
+            it1, vis1 = K.aei_inner_w(coef, 1, st.w1x, st.w1y, v1x, v1y, st.w2x, st.w2y, st.s, *d1, p.lam, inv_c,
+                                      p.theta, p.tau, p.eps, p.irls, p.iterations, p.tol, p.tile_tol, a1, g1)
+            it2, vis2 = K.aei_inner_w(coef, 2, st.w2x, st.w2y, v2x, v2y, st.w1x, st.w1y, st.s, *d2, p.lam, inv_c,
+                                      p.theta, p.tau, p.eps, p.irls, p.iterations, p.tol, p.tile_tol, a2, g2)
+            if search:
+                K.aei_s_table(img1, img2, bl, st.w1x, st.w1y, st.w2x, st.w2y, tau1, tau2, p.spacing, p.lam, p.eps,
+                              active, table)
+                it3, vis3 = K.aei_inner_s_search(table, st.s, vs, *ds, inv_cs, theta_s, p.tau, p.iterations, p.tol,
+                                                 p.tile_tol, a3, gs)
+            else:
+                it3, vis3 = K.aei_inner_s(coef, st.w1x, st.w1y, st.w2x, st.w2y, st.s, vs, *ds, p.lam, inv_cs,
+                                          theta_s, p.tau, p.eps, p.irls, p.iterations, p.tol, p.tile_tol, a3, gs)
+            stats.iterations += it1 + it2 + it3
+            stats.visited += vis1 + vis2 + vis3
+            stats.possible += (it1 + it2 + it3) * active.size
+            if p.median:
+                for name in ("w1x", "w1y", "w2x", "w2y"):
+                    setattr(st, name, _median(K, getattr(st, name), p.median))
+            stats.warps += 1
+            after = st.arrays()
+            dflow = sum(np.abs(a - b) for a, b in zip(after[:4], before[:4], strict=True))
+            change = float(np.mean(sum((a - b) ** 2 for a, b in zip(after[:4], before[:4], strict=True))))
+            if p.tile_tol >= 0:
+                moved = _tile_max(dflow + 10 * np.abs(after[4] - before[4]), active.shape) > p.tile_tol
+                active = (a1 | a2 | a3 | _dilate(moved)).astype(np.uint8)
+                if not active.any():
+                    break
+            if change < p.level_tol ** 2:
+                break
+        stats.seconds = time.perf_counter() - t_lev
+        info.levels.append(stats)
+    info.seconds = time.perf_counter() - t_start
+    return st, info
