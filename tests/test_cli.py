@@ -30,7 +30,7 @@ with open_writer("-", StreamHeader.for_array(frame, fps=500.0)) as out:
 """
 
 CONSUMER = """
-import resource, sys
+import sys
 from tvtools.frames import open_reader
 n = 0
 with open_reader("-") as r:
@@ -38,8 +38,23 @@ with open_reader("-") as r:
     while (f := r.read(out=buf)) is not None:
         assert f.data[0, 0] == n % 256 and f.meta.index == n
         n += 1
-print(n, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
+# VmHWM, not ru_maxrss: Linux carries the parent's peak RSS across fork + exec into ru_maxrss
+hwm = [int(ln.split()[1]) for ln in open("/proc/self/status") if ln.startswith("VmHWM:")][0]
+print(n, hwm)
 """
+
+
+def peak_rss_kib(pid: int, until) -> int:
+    """Poll a running process's VmHWM (KiB) until ``until()`` is true."""
+    peak = 0
+    while not until():
+        try:
+            with open(f"/proc/{pid}/status") as f:
+                peak = max([peak] + [int(ln.split()[1]) for ln in f if ln.startswith("VmHWM:")])
+        except OSError:
+            break
+        time.sleep(0.05)
+    return peak
 
 
 def producer(n, h=16, w=16, delay=0.0, **kw):
@@ -174,15 +189,15 @@ def test_two_thousand_megapixel_frames_with_bounded_memory(tv):
     p = producer(n, 1024, 1024)
     conv = subprocess.Popen([tv("tv-convert")], stdin=p.stdout, stdout=subprocess.PIPE)
     p.stdout.close()
-    cons = subprocess.run([sys.executable, "-c", CONSUMER], stdin=conv.stdout, capture_output=True, timeout=300)
+    cons = subprocess.Popen([sys.executable, "-c", CONSUMER], stdin=conv.stdout, stdout=subprocess.PIPE)
     conv.stdout.close()
-    _, status, usage = os.wait4(conv.pid, 0)  # this child's own peak memory
-    conv.returncode = os.waitstatus_to_exitcode(status)
-    assert conv.returncode == 0 and p.wait(timeout=60) == 0
-    count, rss_kib = map(int, cons.stdout.split())
+    conv_peak = peak_rss_kib(conv.pid, lambda: conv.poll() is not None)
+    out, _ = cons.communicate(timeout=300)
+    assert conv.wait(timeout=60) == 0 and p.wait(timeout=60) == 0
+    count, rss_kib = map(int, out.split())
     assert count == n
     # 2000 MB went through; each process holds a few frames at most.
-    assert rss_kib < 200 * 1024 and usage.ru_maxrss < 200 * 1024
+    assert rss_kib < 200 * 1024 and 0 < conv_peak < 200 * 1024
 
 
 def test_convert_display_helpers(tv, tmp_path):

@@ -20,7 +20,7 @@ with open_writer("-", StreamHeader.for_array(frame, fps=10000.0), format=fmt) as
 """
 
 READER = """
-import resource, sys
+import sys
 from tvtools.frames import open_reader
 n = 0
 with open_reader("-") as r:
@@ -32,7 +32,8 @@ with open_reader("-") as r:
         end = n / 10000.0 + 5e-5 if sys.argv[1] == "tvf" else (n + 1) / 10000.0  # plain y4m: whole period
         assert f.meta.t_start == n / 10000.0 and f.meta.t_end == end
         n += 1
-print(n, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
+# VmHWM, not ru_maxrss (which carries the parent's peak across fork + exec)
+print(n, [int(ln.split()[1]) for ln in open("/proc/self/status") if ln.startswith("VmHWM:")][0])
 """
 
 
