@@ -1,14 +1,19 @@
 """Render speed of the synthetic camera, per scene, against exposure error.
 
-For every scene, at 256x240 and 1000x1024, a short (0.5 ms) and a long
-(20 ms) continuous exposure through the ``sim`` driver (float32 output, no
-noise): frames/s, the time samples per pixel the adaptive quadrature used,
-and its estimated error, beside the naive peer a user would write (a fixed
-midpoint rule of the same scene's ``render`` with 64 samples per exposure,
-what averaging a 3200 fps / 12800 fps render would give), with that peer's
-error against our bounded result, in the same run.
+For every scene, at 256x240 (and 1000x1024 with --large), continuous exposures of each length of
+``--exposures`` starting at t = 1.5 s (the fan holds 20 rev/s there): frames/s of the scene's
+exposure with the fast paths (tvtools.scenes.rigid, the droplets kernel), the time samples per pixel
+and the estimated error; beside, in the same run,
 
-    python bench/capture.py [--scenes grating,square] [--frames 3] [--large]
+* the generic adaptive Romberg path of the same scene (``scene._fast = False``, what every scene
+  used before the fast paths; the reference they are tested against) and the speed-up over it;
+* the naive peer a user would write: a fixed midpoint rule of the scene's ``render`` with
+  ``--naive-samples`` samples per exposure, and that peer's error against our bounded result.
+
+The first exposure of each scene is not timed (it builds the scene's tables and, the very first
+time, compiles the Numba kernels: about 15 s, then cached).
+
+    OPENBLAS_NUM_THREADS=1 python bench/capture.py [--scenes fan,star] [--frames 3] [--exposures 1.9ms,20ms]
 """
 
 from __future__ import annotations
@@ -21,45 +26,66 @@ import time
 import numpy as np
 
 
+def _timed(fn, t0s):
+    t = time.perf_counter()
+    out = [fn(t0) for t0 in t0s]
+    return out, (time.perf_counter() - t) / len(t0s)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--scenes", default=None, help="comma-separated scene names (default: all)")
     ap.add_argument("--frames", type=int, default=3)
+    ap.add_argument("--exposures", default="0.5ms,1.9ms,20ms", help="comma-separated exposure lengths")
     ap.add_argument("--large", action="store_true", help="also 1000x1024 (slow for supersampled scenes)")
     ap.add_argument("--naive-samples", type=int, default=64)
+    ap.add_argument("--no-romberg", action="store_true", help="skip the generic Romberg path (slow at 20 ms)")
+    ap.add_argument("--no-naive", action="store_true", help="skip the naive peer")
     a = ap.parse_args()
 
-    from tvtools.scenes import get_scene, list_scenes
+    from tvtools.scenes import get_scene, list_scenes, parse_duration
 
     names = a.scenes.split(",") if a.scenes else [s.name for s in list_scenes()]
+    exposures = [parse_duration(e) for e in a.exposures.split(",")]
     sizes = [(256, 240)] + ([(1000, 1024)] if a.large else [])
-    print(f"# bench/capture.py: {a.frames} frames per cell; {platform.machine()}, {os.cpu_count()} cores")
+    print(f"# bench/capture.py: {a.frames} frames per cell, exposures from t = 1.5 s; {platform.machine()}, "
+          f"{os.cpu_count()} cores, OPENBLAS_NUM_THREADS={os.environ.get('OPENBLAS_NUM_THREADS', 'unset')}")
     print(f"{'scene':13} {'size':>9} {'exposure':>8} {'fps':>8} {'samples/px':>10} {'est. err':>9}"
-          f" | {'naive fps':>9} {'naive err':>9} {'speed x':>8}")
+          f" | {'romberg fps':>11} {'samples/px':>10} {'speed x':>8} | {'naive fps':>9} {'naive err':>9} {'speed x':>8}")
     for name in names:
         for w, h in sizes:
             scene = get_scene(name, width=w, height=h)
-            for exp in (0.5e-3, 20e-3):
+            scene.exposure(1.5, 1.5 + 1e-4)  # tables, kernels (not timed)
+            for exp in exposures:
                 t0s = [1.5 + i * 0.04 for i in range(a.frames)]  # the fan holds 20 rev/s here
-                t = time.perf_counter()
-                ours, infos = [], []
-                for t0 in t0s:
-                    img, inf = scene.exposure(t0, t0 + exp, info=True)
-                    ours.append(img)
-                    infos.append(inf)
-                dt = (time.perf_counter() - t) / a.frames
-                n = a.naive_samples
-                t = time.perf_counter()
-                errs = []
-                for t0, ref in zip(t0s, ours, strict=True):
-                    ts = t0 + (np.arange(n) + 0.5) / n * exp
-                    naive = np.mean([scene.render(tt) for tt in ts], axis=0)
-                    errs.append(float(np.abs(naive - ref).max()))
-                dn = (time.perf_counter() - t) / a.frames
-                mean_samples = np.mean([i.mean_samples for i in infos])
-                est = max(i.error for i in infos)
-                print(f"{name:13} {w:>4}x{h:<4} {exp * 1e3:6.1f}ms {1 / dt:8.1f} {mean_samples:10.1f} {est:9.1e}"
-                      f" | {1 / dn:9.1f} {max(errs):9.1e} {dn / dt:8.1f}", flush=True)
+                res, dt = _timed(lambda t0, s=scene, e=exp: s.exposure(t0, t0 + e, info=True), t0s)
+                ours = [r[0] for r in res]
+                infos = [r[1] for r in res]
+                line = (f"{name:13} {w:>4}x{h:<4} {exp * 1e3:6.1f}ms {1 / dt:8.1f} "
+                        f"{np.mean([i.mean_samples for i in infos]):10.1f} {max(i.error for i in infos):9.1e}")
+                if a.no_romberg:
+                    line += f" | {'-':>11} {'-':>10} {'-':>8}"
+                else:
+                    scene._fast = False
+                    try:
+                        rres, dr = _timed(lambda t0, s=scene, e=exp: s.exposure(t0, t0 + e, info=True), t0s)
+                    finally:
+                        scene._fast = True
+                    line += (f" | {1 / dr:11.2f} {np.mean([r[1].mean_samples for r in rres]):10.1f} "
+                             f"{dr / dt:8.1f}")
+                if a.no_naive:
+                    line += f" | {'-':>9} {'-':>9} {'-':>8}"
+                else:
+                    n = a.naive_samples
+                    t = time.perf_counter()
+                    errs = []
+                    for t0, ref in zip(t0s, ours, strict=True):
+                        ts = t0 + (np.arange(n) + 0.5) / n * exp
+                        naive = np.mean([scene.render(tt) for tt in ts], axis=0)
+                        errs.append(float(np.abs(naive - ref).max()))
+                    dn = (time.perf_counter() - t) / a.frames
+                    line += f" | {1 / dn:9.1f} {max(errs):9.1e} {dn / dt:8.1f}"
+                print(line, flush=True)
 
 
 if __name__ == "__main__":

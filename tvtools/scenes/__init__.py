@@ -9,7 +9,9 @@
 Every scene is a :class:`Scene`; see ``docs/SCENES.md`` for the
 conventions (time in seconds, (row, column) arrays, linear intensity in
 [0, 1], exposures as time averages), the exposure methods and their error
-bounds. Only numpy and scipy are imported.
+bounds. numpy and scipy are imported; the Numba kernels of the fast exposure
+paths (:mod:`tvtools.scenes.rigid`, the droplets) only by the first exposure
+that needs them.
 """
 
 from __future__ import annotations

@@ -31,6 +31,8 @@ from .quadrature import adaptive_average, panels_for, unknown_rects
 HALF_LSB16 = 0.5 / 65535
 #: Refinement limit of the exposure quadrature (panels per window).
 MAX_PANELS = 1 << 15
+#: Fewest panels of the first quadrature level (see :data:`tvtools.scenes._kernels.MIN_PANELS`).
+MIN_PANELS = 4
 
 COMMON = (
     Param("width", "int", 256, "frame width in pixels", minimum=1, maximum=65536),
@@ -156,6 +158,9 @@ class Scene:
     PARAMS: ClassVar[tuple[Param, ...]] = COMMON
     #: Motion (pixels) allowed between the first level's time samples (see quadrature).
     SAMPLE_STEP: ClassVar[float] = 0.5
+    #: Use the scene's fast exposure method where it has one (False: always the generic Romberg
+    #: path of :mod:`tvtools.scenes.quadrature`, the reference the fast methods are tested against).
+    _fast: bool = True
 
     def __init__(self, **params: Any):
         known = {p.name: p for p in self.PARAMS}
@@ -207,6 +212,13 @@ class Scene:
 
     def _exposure_exact(self, t0: float, t1: float, region) -> np.ndarray | None:
         """Closed-form time average over [t0, t1] on ``region`` (h, w, C), or None."""
+        return None
+
+    def _exposure_fast(self, t0: float, t1: float, region, tol: float, base: np.ndarray, known: np.ndarray):
+        """Fill the pixels of ``base`` that ``known`` leaves open by a fast scene-specific method.
+
+        Returns (err (h, w), samples (h, w), converged) or None (then the generic Romberg path runs).
+        """
         return None
 
     def _exposure_plan(self, t0: float, t1: float, region):
@@ -291,6 +303,14 @@ class Scene:
         if exact is not None:
             return exact, ExposureInfo("analytic", 1e-14, 0, 0.0, True, tol)
         base, known = self._exposure_plan(t0, t1, region)
+        if samples is None and self._fast and base is not None and known is not None:
+            fast = self._exposure_fast(t0, t1, region, tol, base, known)
+            if fast is not None:
+                err, nsamp, ok = fast
+                emax = float(err.max(initial=0.0))
+                method = "analytic" if known.all() else "mixed"
+                return base, ExposureInfo(method, emax, int(nsamp.max(initial=0)),
+                                          float(nsamp.mean()) if nsamp.size else 0.0, bool(ok and emax <= tol), tol)
         out = np.zeros((h, w, self.channels)) if base is None else base
         if known is None:
             known = np.zeros((h, w), bool)
@@ -304,7 +324,8 @@ class Scene:
                 raise SceneError(f"samples={samples} is not a power of two >= 2")
             first, max_panels, tol_eff = 1, int(samples), -1.0
         else:
-            first = panels_for(self.speed_bound(t0, t1), t1 - t0, self.SAMPLE_STEP)
+            # at least MIN_PANELS: with one or two panels a smooth S-shaped profile can fool the estimate
+            first = max(MIN_PANELS, panels_for(self.speed_bound(t0, t1), t1 - t0, self.SAMPLE_STEP))
             max_panels, tol_eff = MAX_PANELS, tol
         for rect in rects:
             ok &= adaptive_average(

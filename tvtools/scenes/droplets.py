@@ -35,8 +35,9 @@ class Droplets(Scene):
     compositing wherever droplets do not overlap and stays in [0, 1] and
     continuous where they do. The surface seen at a point is the droplet
     whose disc contains it most deeply (smallest signed distance), else the
-    background (id 0). Exposures: the background is exact; the stream's
-    columns are integrated by adaptive Romberg.
+    background (id 0). Exposures: the background is exact; near the droplets'
+    paths, per pixel, the composite is integrated over the times some droplet can
+    reach it (:meth:`_exposure_fast`; adaptive Romberg with ``_fast = False``).
     """
 
     name = "droplets"
@@ -162,6 +163,72 @@ class Droplets(Scene):
             _, _, rows, cols, _ = self._splat(np.array([0.5 * (t0 + t1)]), region, grow=sweep + 1.0)
             known[rows - r0, cols - c0] = False
         return base, known
+
+    def _exposure_fast(self, t0, t1, region, tol, base, known):
+        """The pixels the plan leaves open, by :func:`tvtools.scenes._kernels.droplet_exposure`.
+
+        Candidate droplets per TILE x TILE block: those whose path during the window (split where
+        the droplet restarts its cycle, out of view) passes within r + CUTOFF sigma + 1 px of the block
+        (x is linear and y monotone in the droplet's age, so the bounding box of a path piece is that of
+        its end points). Returns (err, samples, converged) or None (windows longer than the shortest cycle).
+        """
+        from .base import MAX_PANELS
+        from .shapes import CUTOFF
+
+        r0, r1, c0, c1 = region
+        h, w = r1 - r0, c1 - c0
+        rr, cc = np.nonzero(~known)
+        if rr.size == 0 or self.r.size == 0:
+            return np.zeros((h, w)), np.zeros((h, w), int), True
+        dur = t1 - t0
+        if dur >= self.period.min():
+            return None
+        tile = 8
+        nty, ntx = (h + tile - 1) // tile, (w + tile - 1) // tile
+        a0 = np.mod(t0 - self.phase, self.period)
+        wraps = a0 + dur > self.period
+        # path pieces: (droplet, age at start, age at end)
+        ids = np.concatenate([np.arange(self.r.size), np.flatnonzero(wraps)])
+        ages_a = np.concatenate([a0, np.zeros(int(wraps.sum()))])
+        ages_b = np.concatenate([np.minimum(a0 + dur, self.period), (a0 + dur - self.period)[wraps]])
+        xa, ya = self._at_age(ages_a, ids)
+        xb, yb = self._at_age(ages_b, ids)
+        reach = self.r[ids] + CUTOFF * self.sigma + 1.0
+        bx0 = np.floor((np.minimum(xa, xb) - reach - c0) / tile).astype(int)
+        bx1 = np.floor((np.maximum(xa, xb) + reach - c0) / tile).astype(int)
+        by0 = np.floor((np.minimum(ya, yb) - reach - r0) / tile).astype(int)
+        by1 = np.floor((np.maximum(ya, yb) + reach - r0) / tile).astype(int)
+        bx0, by0 = np.maximum(bx0, 0), np.maximum(by0, 0)
+        bx1, by1 = np.minimum(bx1, ntx - 1), np.minimum(by1, nty - 1)
+        keep = (bx1 >= bx0) & (by1 >= by0)
+        ids, bx0, bx1, by0, by1 = ids[keep], bx0[keep], bx1[keep], by0[keep], by1[keep]
+        nx_, ny_ = bx1 - bx0 + 1, by1 - by0 + 1
+        cnt = nx_ * ny_
+        rep = np.repeat(np.arange(ids.size), cnt)
+        k = np.arange(rep.size) - np.repeat(np.cumsum(cnt) - cnt, cnt)
+        tiles = (by0[rep] + k // nx_[rep]) * ntx + (bx0[rep] + k % nx_[rep])
+        pairs = np.unique(tiles * self.r.size + ids[rep])  # one entry per (tile, droplet)
+        ptile, pdrop = pairs // self.r.size, pairs % self.r.size
+        cand_off = np.searchsorted(ptile, np.arange(nty * ntx + 1)).astype(np.int64)
+        speed = np.hypot(self.u, self.v0 + self.g * np.minimum(a0 + dur, self.period))
+        bvals = np.ascontiguousarray(self._background(region)[rr, cc], dtype=float)
+        n = rr.size
+        out = np.empty((n, self.channels))
+        res = np.empty((3, n))
+        from ._kernels import droplet_exposure, run_chunks
+
+        dro = np.vstack([self.x0, self.u, self.ytop, self.v0, self.phase, self.period, self.r, speed])
+        run_chunks(droplet_exposure, n, (cc + c0 + 0.5).astype(float), (rr + r0 + 0.5).astype(float),
+                   ((rr // tile) * ntx + cc // tile).astype(np.int64), bvals, cand_off, pdrop.astype(np.int64),
+                   dro, np.ascontiguousarray(self.col, dtype=float), float(self.g), float(self.sigma),
+                   float(t0), float(t1), float(self.SAMPLE_STEP), float(tol) / 2, MAX_PANELS, out, res)
+        err, ns, conv = res[0], res[1].astype(int), res[2] > 0.5
+        base[rr, cc] = out
+        e = np.zeros((h, w))
+        e[rr, cc] = err
+        samp = np.zeros((h, w), int)
+        samp[rr, cc] = ns
+        return e, samp, bool(conv.all())
 
     # -- ground truth --------------------------------------------------------
 

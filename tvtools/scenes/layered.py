@@ -17,7 +17,9 @@ and, composited with the static layers, is the answer wherever no moving
 layer can reach during the window; where a translating (or flat) layer
 covers a pixel for the whole window, that layer's exact average is. Only the
 remaining pixels, near moving outlines, are integrated by adaptive Romberg
-(see :meth:`LayeredScene._exposure_plan`).
+(see :meth:`LayeredScene._exposure_plan`), or, when the only moving layer is a
+rigid one on top (spinning, or bars translating), by the faster rigid-layer
+path of :mod:`tvtools.scenes.rigid`.
 
 Ground truth: the surface seen at a pixel is the topmost layer whose
 outline contains the pixel centre; its points follow the layer's rigid
@@ -296,6 +298,17 @@ class LayeredScene(Scene):
             base[a0:a1, b0:b1][part] = avg[part]
             known[a0:a1, b0:b1] |= part
         return base, known
+
+    def _exposure_fast(self, t0, t1, region, tol, base, known):
+        """The rigid-layer fast path (:mod:`tvtools.scenes.rigid`) where it applies, else None."""
+        rig = getattr(self, "_rigid", None)
+        if rig is None:
+            from .rigid import RigidExposure
+
+            rig = self._rigid = RigidExposure.build(self) or False
+        if rig is False:
+            return None
+        return rig.exposure(t0, t1, region, tol, base, known)
 
     # -- ground truth --------------------------------------------------------
 

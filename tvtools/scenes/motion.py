@@ -118,11 +118,23 @@ class Spin(Motion):
         theta(t) in radians, elementwise.
     omega_max : callable
         omega_max(t0, t1): bound of |dtheta/dt| over [t0, t1] in rad/s.
+    smoothness : callable, optional
+        smoothness(t0, t1) -> (Omega, q, breaks): theta is monotone over [t0, t1] and analytic between
+        the times ``breaks`` (inside the window), with |theta'| <= Omega and |theta^(j)| <= Omega q^(j-1)
+        (j >= 2) there. Enables the fast exposure path (:mod:`tvtools.scenes.rigid`); None if unknown.
     """
 
-    def __init__(self, cx, cy, angle, omega_max):
+    def __init__(self, cx, cy, angle, omega_max, smoothness=None):
         self.cx, self.cy = float(cx), float(cy)
         self.angle, self.omega_max = angle, omega_max
+        self.smoothness = smoothness
+
+    @classmethod
+    def uniform(cls, cx, cy, omega):
+        """Constant angular speed ``omega`` (rad/s): theta = omega t."""
+        w = float(omega)
+        return cls(cx, cy, lambda t: w * np.asarray(t, float), lambda t0, t1: abs(w),
+                   lambda t0, t1: (abs(w), 0.0, []))
 
     def pose(self, t):
         t = np.asarray(t, float)

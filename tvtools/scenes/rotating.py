@@ -38,8 +38,7 @@ class SpinningStar(LayeredScene):
         self.layers = [
             Layer(self.flat((0.08, 0.12, 0.3)), Static()),
             Layer(self.flat((0.95, 0.85, 0.25)),
-                  Spin(self.width / 2, self.height / 2, lambda t: w * t, lambda t0, t1: abs(w)),
-                  Star(p["points"], outer, outer * p["inner"])),
+                  Spin.uniform(self.width / 2, self.height / 2, w), Star(p["points"], outer, outer * p["inner"])),
         ]
 
 
@@ -84,6 +83,32 @@ class _Profile:
             th = th + w / 2 * (b + (d / np.pi) * np.sin(np.pi * b / d))
         # whole cycles only matter modulo 2 pi; reducing keeps theta small on long streams
         return np.mod(k * self.turn, TWO_PI) + th
+
+    def phase_times(self, t0, t1):
+        """Phase boundaries (rest / up / hold / down / next cycle) strictly inside (t0, t1), sorted."""
+        if self.period <= 0:
+            return []
+        marks = np.cumsum([0.0, self.rest, self.up, self.hold, self.down])[:-1]
+        out = []
+        for k in range(int(np.floor(t0 / self.period)), int(np.floor(t1 / self.period)) + 1):
+            out += [k * self.period + m for m in marks if t0 < k * self.period + m < t1]
+        return sorted(set(out))
+
+    def smoothness(self, t0, t1):
+        """(Omega, q, breaks) of :class:`~tvtools.scenes.motion.Spin`: theta^(j) = omega^(j-1) is bounded by
+        (w/2) (pi/ramp)^(j-1) on a raised-cosine ramp and vanishes elsewhere; breaks at the phase boundaries."""
+        om = float(self.omega_max(t0, t1))
+        q = 0.0
+        if self.period > 0:
+            for a, length in ((self.rest, self.up), (self.rest + self.up + self.hold, self.down)):
+                if length <= 0:
+                    continue
+                for k in range(int(np.floor(t0 / self.period)) - 1, int(np.floor(t1 / self.period)) + 2):
+                    s = k * self.period + a
+                    if s < t1 and s + length > t0:  # the window touches this ramp
+                        q = max(q, np.pi / length)
+                        om = max(om, abs(self.w) / 2)
+        return om, q, self.phase_times(t0, t1)
 
     def omega_max(self, t0, t1):
         """Largest |omega| over [t0, t1]: at an end point, or the peak if a hold (or peak instant) lies inside."""
@@ -130,7 +155,7 @@ class Fan(LayeredScene):
         self.layers = [
             Layer(self.texture(0, (0.55, 0.5, 0.45), 0.3), Static()),
             Layer(self.texture(1, (0.2, 0.25, 0.35), 0.12, fmin=0.02, fmax=0.15),
-                  Spin(self.width / 2, self.height / 2, prof.angle, prof.omega_max),
+                  Spin(self.width / 2, self.height / 2, prof.angle, prof.omega_max, prof.smoothness),
                   Union(Radial(n, blade), Disc(0.16 * R))),
         ]
 
@@ -163,8 +188,7 @@ class Windmill(LayeredScene):
         self.layers = [
             Layer(self.texture(0, (0.5, 0.55, 0.6), 0.35), Static()),
             Layer(self.texture(1, (0.6, 0.45, 0.35), 0.3),
-                  Spin(self.width / 2, self.height / 2, lambda t: w * t, lambda t0, t1: abs(w)),
-                  Union(Radial(p["blades"], blade), Disc(hub * 1.3))),
+                  Spin.uniform(self.width / 2, self.height / 2, w), Union(Radial(p["blades"], blade), Disc(hub * 1.3))),
         ]
 
 

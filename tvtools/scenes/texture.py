@@ -25,7 +25,9 @@ import numpy as np
 
 #: Largest m * n * k of one matrix product: OpenBLAS runs smaller products on one thread, which avoids
 #: its thread start-up and, on busy machines, its spinning threads (10x slower than one thread here).
-_MATMUL_SIZE = 200_000
+#: Complex products go multi-threaded from about 50 000 (a 40 x 24 x 144 product: 3.6 ms on two busy
+#: threads, 0.36 ms on one).
+_MATMUL_SIZE = 40_000
 
 
 def _matmul_real(a: np.ndarray, b: np.ndarray) -> np.ndarray:
