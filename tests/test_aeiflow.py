@@ -295,3 +295,53 @@ def test_metrics_closed_forms():
     # (1, 0, 1) vs (0, 1, 1): cos = 1 / 2 -> 60 degrees
     assert angular_error(f, g)[0, 0] == pytest.approx(60.0)
     assert isinstance(AEIFlow, type)
+
+
+# -- goals (make stress) ------------------------------------------------------------------
+
+@pytest.mark.stress
+def test_goal_square_five_draws_beats_the_two_frame_bound():
+    """Issue 7's square goal over 5 texture draws: <= 1.35 deg / 0.37 px over
+    all pixels (what the best peer reaches with the midpoint frame), accurate preset."""
+    from tvtools.scenes import get_scene
+
+    maes, mees = [], []
+    for seed in range(5):
+        sc = get_scene("square", seed=seed)
+        unit = 1 / 30
+        res = aei_flow(sc.render(0.0), sc.exposure(0.0, unit), sc.render(unit), preset="accurate")
+        a, e = summary(res.forward, sc.flow(0.0, unit))
+        maes.append(a)
+        mees.append(e)
+    assert np.mean(mees) <= 0.37, mees
+    assert np.mean(maes) <= 1.35, maes
+
+
+@pytest.mark.stress
+def test_goal_large_motion_translate():
+    """translate (30 px per long exposure, occlusion): the two-frame peers
+    miss the object (about 3.6 px); the long exposure keeps us near 1 px."""
+    from tvtools.scenes import get_scene
+
+    mees = []
+    for seed in range(3):
+        sc = get_scene("translate", seed=seed)
+        unit = 1 / 30
+        res = aei_flow(sc.render(0.0), sc.exposure(0.0, unit), sc.render(unit), preset="accurate")
+        mees.append(summary(res.forward, sc.flow(0.0, unit))[1])
+    assert np.mean(mees) < 1.2, mees
+
+
+@pytest.mark.stress
+def test_goal_middlebury_mean_below_020(shared_data):
+    import imageio.v3 as iio
+
+    from tvtools.frames.flo import read_flo, unknown_mask
+
+    ees = []
+    for seq in ("Grove2", "Hydrangea", "RubberWhale", "Venus"):
+        d = shared_data(f"middlebury_flow/{seq}")
+        gt = read_flo(d / "flow10.flo")
+        flow = tvl1_flow(iio.imread(d / "frame10.png"), iio.imread(d / "frame11.png"))
+        ees.append(endpoint_error(flow, gt)[~unknown_mask(gt)].mean())
+    assert np.mean(ees) <= 0.20, ees

@@ -133,24 +133,45 @@ def warp3_cubic(coef3, fx, fy, out):
                 out[r, c, k] = acc
 
 
-# -- tiles --------------------------------------------------------------------
+# -- tiles and spans -----------------------------------------------------------
+# The loops run over image rows (prange) and, in each row, over the column
+# spans of the row's tile row that are active, so that a fully active image
+# is processed in whole rows (which the compiler vectorises).
 
 @njit(cache=True)
-def _tile_list(active):
-    n = 0
-    for i in range(active.shape[0]):
-        for j in range(active.shape[1]):
+def _spans(active, w):
+    """For each tile row, the column ranges [c0, c1) of its runs of active tiles."""
+    nt, mt = active.shape
+    spans = np.zeros((nt, mt, 2), np.int64)
+    count = np.zeros(nt, np.int64)
+    for i in range(nt):
+        j = 0
+        while j < mt:
             if active[i, j]:
-                n += 1
-    out = np.empty((n, 2), np.int32)
-    k = 0
-    for i in range(active.shape[0]):
-        for j in range(active.shape[1]):
+                j0 = j
+                while j < mt and active[i, j]:
+                    j += 1
+                spans[i, count[i], 0] = j0 * TILE
+                spans[i, count[i], 1] = min(j * TILE, w)
+                count[i] += 1
+            else:
+                j += 1
+    return spans, count
+
+
+@njit(cache=True)
+def _tile_max(row_change, active, tile_change):
+    """tile_change[i, j] = max over the tile's rows of row_change (active tiles only)."""
+    nt, mt = active.shape
+    h = row_change.shape[0]
+    for i in range(nt):
+        for j in range(mt):
+            m = 0.0
             if active[i, j]:
-                out[k, 0] = i
-                out[k, 1] = j
-                k += 1
-    return out
+                for r in range(i * TILE, min((i + 1) * TILE, h)):
+                    if row_change[r, j] > m:
+                        m = row_change[r, j]
+            tile_change[i, j] = m
 
 
 @njit(cache=True)
@@ -168,21 +189,48 @@ def _update_active(tile_change, active, tol2):
             active[i, j] = a
 
 
+@njit(cache=True, inline="always")
+def _row_tiles(buf, s0, s1, row_change, r):
+    """Per-tile maxima of buf[s0:s1] into row_change[r, :]."""
+    for t0 in range(s0, s1, TILE):
+        mx = 0.0
+        for c in range(t0, min(t0 + TILE, s1)):
+            if buf[c] > mx:
+                mx = buf[c]
+        row_change[r, t0 // TILE] = mx
+
+
+@njit(cache=True)
+def _finish_iteration(row_change, row_total, active, tile_tol, h, w):
+    """Update the tile activity from the iteration's changes; return the
+    mean squared update over the image."""
+    total = 0.0
+    for r in range(h):
+        total += row_total[r]
+    if tile_tol >= 0:
+        tile_change = np.zeros(active.shape)
+        _tile_max(row_change, active, tile_change)
+        _update_active(tile_change, active, tile_tol * tile_tol)
+    return total / (h * w)
+
+
+@njit(cache=True)
+def _count(active):
+    n = 0
+    for i in range(active.shape[0]):
+        for j in range(active.shape[1]):
+            if active[i, j]:
+                n += 1
+    return n
+
+
 # -- TV dual step (shared) -------------------------------------------------------
 
 @njit(cache=True, inline="always")
 def _div(p1, p2, r, c, h, w):
     """Divergence of the dual field at (r, c): negative adjoint of the forward gradient."""
-    d = 0.0
-    if c < w - 1:
-        d += p1[r, c]
-    if c > 0:
-        d -= p1[r, c - 1]
-    if r < h - 1:
-        d += p2[r, c]
-    if r > 0:
-        d -= p2[r - 1, c]
-    return d
+    return ((p1[r, c] if c < w - 1 else 0.0) - (p1[r, c - 1] if c > 0 else 0.0)
+            + (p2[r, c] if r < h - 1 else 0.0) - (p2[r - 1, c] if r > 0 else 0.0))
 
 
 @njit(cache=True, inline="always", fastmath=FAST)
@@ -198,61 +246,57 @@ def _dual_update(u, p1, p2, r, c, h, w, step, g):
 
 
 @njit(cache=True, parallel=True, fastmath=FAST)
-def _dual_pass(tiles, us, ps, step, gs):
-    """p update of every component in ``us`` (list of arrays) on the tiles,
-    with TV weights ``gs`` (one (H, W) array per component)."""
-    h, w = us[0].shape
-    for k in prange(tiles.shape[0]):
-        r0 = tiles[k, 0] * TILE
-        c0 = tiles[k, 1] * TILE
-        for r in range(r0, min(r0 + TILE, h)):
-            for c in range(c0, min(c0 + TILE, w)):
-                for m in range(len(us)):
-                    _dual_update(us[m], ps[2 * m], ps[2 * m + 1], r, c, h, w, step, gs[m][r, c])
+def _dual_pass2(spans, count, u1, u2, p11, p12, p21, p22, step, g):
+    """Dual update of a two-component field on the active spans."""
+    h, w = u1.shape
+    for r in prange(h):
+        tr = r // TILE
+        for k in range(count[tr]):
+            for c in range(spans[tr, k, 0], spans[tr, k, 1]):
+                gg = g[r, c]
+                _dual_update(u1, p11, p12, r, c, h, w, step, gg)
+                _dual_update(u2, p21, p22, r, c, h, w, step, gg)
+
+
+@njit(cache=True, parallel=True, fastmath=FAST)
+def _dual_pass1(spans, count, u, p1, p2, step, g):
+    h, w = u.shape
+    for r in prange(h):
+        tr = r // TILE
+        for k in range(count[tr]):
+            for c in range(spans[tr, k, 0], spans[tr, k, 1]):
+                _dual_update(u, p1, p2, r, c, h, w, step, g[r, c])
 
 
 # -- two-frame TV-L1: thresholding step + TV step --------------------------------
 
 @njit(cache=True, parallel=True, fastmath=FAST)
-def _tvl1_pass_a(tiles, rho_c, gx, gy, u1, u2, p11, p12, p21, p22, lt, theta, tile_change):
+def _tvl1_pass_a(spans, count, rho_c, gx, gy, u1, u2, p11, p12, p21, p22, lt, theta, row_change, row_total):
     h, w = u1.shape
-    total = 0.0
-    for k in prange(tiles.shape[0]):
-        r0 = tiles[k, 0] * TILE
-        c0 = tiles[k, 1] * TILE
-        mx = 0.0
+    for r in prange(h):
+        tr = r // TILE
+        buf = np.empty(w)
         acc = 0.0
-        for r in range(r0, min(r0 + TILE, h)):
-            for c in range(c0, min(c0 + TILE, w)):
+        for k in range(count[tr]):
+            s0 = spans[tr, k, 0]
+            s1 = spans[tr, k, 1]
+            for c in range(s0, s1):
                 a = gx[r, c]
                 b = gy[r, c]
                 x1 = u1[r, c]
                 x2 = u2[r, c]
                 rho = rho_c[r, c] + a * x1 + b * x2
-                g2 = a * a + b * b
-                if rho < -lt * g2:
-                    d1 = lt * a
-                    d2 = lt * b
-                elif rho > lt * g2:
-                    d1 = -lt * a
-                    d2 = -lt * b
-                elif g2 > 1e-10:
-                    d1 = -rho * a / g2
-                    d2 = -rho * b / g2
-                else:
-                    d1 = 0.0
-                    d2 = 0.0
-                n1 = x1 + d1 + theta * _div(p11, p12, r, c, h, w)
-                n2 = x2 + d2 + theta * _div(p21, p22, r, c, h, w)
+                # Zach's thresholding, branch-free: v = u + t grad, t = clip(-rho / |grad|^2, -lt, lt)
+                t = min(max(-rho / (a * a + b * b + 1e-12), -lt), lt)
+                n1 = x1 + t * a + theta * _div(p11, p12, r, c, h, w)
+                n2 = x2 + t * b + theta * _div(p21, p22, r, c, h, w)
                 ch = (n1 - x1) * (n1 - x1) + (n2 - x2) * (n2 - x2)
                 u1[r, c] = n1
                 u2[r, c] = n2
+                buf[c] = ch
                 acc += ch
-                if ch > mx:
-                    mx = ch
-        tile_change[tiles[k, 0], tiles[k, 1]] = mx
-        total += acc
-    return total
+            _row_tiles(buf, s0, s1, row_change, r)
+        row_total[r] = acc
 
 
 @njit(cache=True)
@@ -262,35 +306,30 @@ def tvl1_inner(rho_c, gx, gy, u1, u2, p11, p12, p21, p22, lt, theta, tau, n_iter
     The data term is linearised: rho(u) = rho_c + gx u1 + gy u2. Each
     iteration: thresholding step v = TH(u) (closed form with weight
     ``lt`` = theta / alpha), TV step u = v + theta div p, dual step
-    p <- (p + tau/theta grad u) / (1 + tau/theta |grad u|). Stops after
+    p <- (p + tau/theta grad u) / (1 + tau/theta |grad u| / g). Stops after
     ``n_iter`` iterations or when the mean squared update falls below
     ``tol**2``. ``active`` (uint8 tiles) is updated in place. Returns
     (iterations done, tile-iterations visited).
     """
     h, w = u1.shape
-    tile_change = np.zeros(active.shape, np.float64)
-    us = [u1, u2]
-    ps = [p11, p12, p21, p22]
-    gs = [g, g]
+    row_change = np.zeros((h, active.shape[1]))
+    row_total = np.zeros(h)
     step = tau / theta
-    tol2 = tol * tol
-    ttol2 = tile_tol * tile_tol
     visited = 0
     it = 0
     while it < n_iter:
         if tile_tol < 0:
             active[:, :] = 1
-        tiles = _tile_list(active)
-        if tiles.shape[0] == 0:
+        n = _count(active)
+        if n == 0:
             break
-        visited += tiles.shape[0]
-        tile_change[:, :] = 0.0
-        total = _tvl1_pass_a(tiles, rho_c, gx, gy, u1, u2, p11, p12, p21, p22, lt, theta, tile_change)
-        _dual_pass(tiles, us, ps, step, gs)
+        visited += n
+        spans, count = _spans(active, w)
+        _tvl1_pass_a(spans, count, rho_c, gx, gy, u1, u2, p11, p12, p21, p22, lt, theta, row_change, row_total)
+        _dual_pass2(spans, count, u1, u2, p11, p12, p21, p22, step, g)
         it += 1
-        if tile_tol >= 0:
-            _update_active(tile_change, active, ttol2)
-        if total / (h * w) < tol2:
+        mean = _finish_iteration(row_change, row_total, active, tile_tol, h, w)
+        if mean < tol * tol:
             break
     return it, visited
 
@@ -315,12 +354,11 @@ def aei_linearise(img1, img2, blur, w1x, w1y, w2x, w2y, s, tau1, tau2, spacing, 
     is brightness constancy). Writes ``coef`` (H, W, 12).
     """
     h, w = blur.shape
-    tiles = _tile_list(active)
-    for k in prange(tiles.shape[0]):
-        r0 = tiles[k, 0] * TILE
-        c0 = tiles[k, 1] * TILE
-        for r in range(r0, min(r0 + TILE, h)):
-            for c in range(c0, min(c0 + TILE, w)):
+    spans, count = _spans(active, w)
+    for r in prange(h):
+        tr = r // TILE
+        for k in range(count[tr]):
+            for c in range(spans[tr, k, 0], spans[tr, k, 1]):
                 ax = w1x[r, c]
                 ay = w1y[r, c]
                 bx = w2x[r, c]
@@ -421,29 +459,29 @@ def _irls1(k1, a, k2, b, lam, inv_c, u, v, eps2, n_irls):
 
 
 @njit(cache=True, parallel=True)
-def _aei_pass_w(tiles, coef, which, ux, uy, vx, vy, ox, oy, s, p1, p2, p3, p4, lam, inv_c, theta, eps2, n_irls,
-                tile_change):
+def _aei_pass_w(spans, count, coef, which, ux, uy, vx, vy, ox, oy, s, p1, p2, p3, p4, lam, inv_c, theta, eps2,
+                n_irls, row_change, row_total):
     h, w = ux.shape
     if which == 1:
         ia, ib, io = 1, 7, 3   # own coefficients of r1, r2; the other flow's r1 index
     else:
         ia, ib, io = 3, 9, 1
-    total = 0.0
-    for k in prange(tiles.shape[0]):
-        r0 = tiles[k, 0] * TILE
-        c0 = tiles[k, 1] * TILE
-        mx = 0.0
+    for r in prange(h):
+        tr = r // TILE
+        buf = np.empty(w)
         acc = 0.0
-        for r in range(r0, min(r0 + TILE, h)):
-            for c in range(c0, min(c0 + TILE, w)):
-                cf = coef[r, c]
+        for k in range(count[tr]):
+            s0 = spans[tr, k, 0]
+            s1 = spans[tr, k, 1]
+            for c in range(s0, s1):
                 sv = s[r, c]
-                k1 = cf[0] + cf[io] * ox[r, c] + cf[io + 1] * oy[r, c] + cf[5] * sv
-                k2 = cf[6] + cf[io + 6] * ox[r, c] + cf[io + 7] * oy[r, c] + cf[11] * sv
+                k1 = coef[r, c, 0] + coef[r, c, io] * ox[r, c] + coef[r, c, io + 1] * oy[r, c] + coef[r, c, 5] * sv
+                k2 = (coef[r, c, 6] + coef[r, c, io + 6] * ox[r, c] + coef[r, c, io + 7] * oy[r, c]
+                      + coef[r, c, 11] * sv)
                 x0 = ux[r, c]
                 y0 = uy[r, c]
-                nx, ny = _irls2(k1, cf[ia], cf[ia + 1], k2, cf[ib], cf[ib + 1], lam, inv_c, x0, y0,
-                                vx[r, c], vy[r, c], eps2, n_irls)
+                nx, ny = _irls2(k1, coef[r, c, ia], coef[r, c, ia + 1], k2, coef[r, c, ib], coef[r, c, ib + 1], lam,
+                                inv_c, x0, y0, vx[r, c], vy[r, c], eps2, n_irls)
                 vx[r, c] = nx
                 vy[r, c] = ny
                 n1 = nx + theta * _div(p1, p2, r, c, h, w)
@@ -451,49 +489,45 @@ def _aei_pass_w(tiles, coef, which, ux, uy, vx, vy, ox, oy, s, p1, p2, p3, p4, l
                 ch = (n1 - x0) * (n1 - x0) + (n2 - y0) * (n2 - y0)
                 ux[r, c] = n1
                 uy[r, c] = n2
+                buf[c] = ch
                 acc += ch
-                if ch > mx:
-                    mx = ch
-        tile_change[tiles[k, 0], tiles[k, 1]] = mx
-        total += acc
-    return total
+            _row_tiles(buf, s0, s1, row_change, r)
+        row_total[r] = acc
 
 
 @njit(cache=True, parallel=True)
-def _aei_pass_s(tiles, coef, w1x, w1y, w2x, w2y, us, vs, p1, p2, lam, inv_c, theta, eps2, n_irls, tile_change):
+def _aei_pass_s(spans, count, coef, w1x, w1y, w2x, w2y, us, vs, p1, p2, lam, inv_c, theta, eps2, n_irls,
+                row_change, row_total):
     h, w = us.shape
-    total = 0.0
-    for k in prange(tiles.shape[0]):
-        r0 = tiles[k, 0] * TILE
-        c0 = tiles[k, 1] * TILE
-        mx = 0.0
+    for r in prange(h):
+        tr = r // TILE
+        buf = np.empty(w)
         acc = 0.0
-        for r in range(r0, min(r0 + TILE, h)):
-            for c in range(c0, min(c0 + TILE, w)):
-                cf = coef[r, c]
+        for k in range(count[tr]):
+            s0 = spans[tr, k, 0]
+            s1 = spans[tr, k, 1]
+            for c in range(s0, s1):
                 ax = w1x[r, c]
                 ay = w1y[r, c]
                 bx = w2x[r, c]
                 by = w2y[r, c]
-                k1 = cf[0] + cf[1] * ax + cf[2] * ay + cf[3] * bx + cf[4] * by
-                k2 = cf[6] + cf[7] * ax + cf[8] * ay + cf[9] * bx + cf[10] * by
+                k1 = coef[r, c, 0] + coef[r, c, 1] * ax + coef[r, c, 2] * ay + coef[r, c, 3] * bx + coef[r, c, 4] * by
+                k2 = (coef[r, c, 6] + coef[r, c, 7] * ax + coef[r, c, 8] * ay + coef[r, c, 9] * bx
+                      + coef[r, c, 10] * by)
                 x0 = us[r, c]
-                v = _irls1(k1, cf[5], k2, cf[11], lam, inv_c, x0, vs[r, c], eps2, n_irls)
+                v = _irls1(k1, coef[r, c, 5], k2, coef[r, c, 11], lam, inv_c, x0, vs[r, c], eps2, n_irls)
                 v = min(1.0, max(0.0, v))
                 vs[r, c] = v
                 if theta > 0:
-                    n = v + theta * _div(p1, p2, r, c, h, w)
-                    n = min(1.0, max(0.0, n))
+                    n = min(1.0, max(0.0, v + theta * _div(p1, p2, r, c, h, w)))
                 else:
                     n = v
                 ch = (n - x0) * (n - x0)
                 us[r, c] = n
+                buf[c] = ch
                 acc += ch
-                if ch > mx:
-                    mx = ch
-        tile_change[tiles[k, 0], tiles[k, 1]] = mx
-        total += acc
-    return total
+            _row_tiles(buf, s0, s1, row_change, r)
+        row_total[r] = acc
 
 
 @njit(cache=True)
@@ -502,33 +536,28 @@ def aei_inner_w(coef, which, ux, uy, vx, vy, ox, oy, s, p1, p2, p3, p4, lam, inv
     """Inner iterations for flow ``which`` (1: w1, 2: w2) with the other
     flow (ox, oy) and s fixed: pointwise step (IRLS descent on the
     eps-regularised L1, warm-started from v), TV step u = v + theta div p,
-    Chambolle dual step. Returns (iterations, tile-iterations visited)."""
+    Chambolle dual step with TV weights ``g``. Returns (iterations,
+    tile-iterations visited)."""
     h, w = ux.shape
-    tile_change = np.zeros(active.shape, np.float64)
-    us = [ux, uy]
-    ps = [p1, p2, p3, p4]
-    gs = [g, g]
+    row_change = np.zeros((h, active.shape[1]))
+    row_total = np.zeros(h)
     step = tau / theta
     eps2 = eps * eps
-    tol2 = tol * tol
-    ttol2 = tile_tol * tile_tol
     visited = 0
     it = 0
     while it < n_iter:
         if tile_tol < 0:
             active[:, :] = 1
-        tiles = _tile_list(active)
-        if tiles.shape[0] == 0:
+        n = _count(active)
+        if n == 0:
             break
-        visited += tiles.shape[0]
-        tile_change[:, :] = 0.0
-        total = _aei_pass_w(tiles, coef, which, ux, uy, vx, vy, ox, oy, s, p1, p2, p3, p4, lam, inv_c, theta,
-                            eps2, n_irls, tile_change)
-        _dual_pass(tiles, us, ps, step, gs)
+        visited += n
+        spans, count = _spans(active, w)
+        _aei_pass_w(spans, count, coef, which, ux, uy, vx, vy, ox, oy, s, p1, p2, p3, p4, lam, inv_c, theta, eps2,
+                    n_irls, row_change, row_total)
+        _dual_pass2(spans, count, ux, uy, p1, p2, p3, p4, step, g)
         it += 1
-        if tile_tol >= 0:
-            _update_active(tile_change, active, ttol2)
-        if total / (h * w) < tol2:
+        if _finish_iteration(row_change, row_total, active, tile_tol, h, w) < tol * tol:
             break
     return it, visited
 
@@ -536,34 +565,30 @@ def aei_inner_w(coef, which, ux, uy, vx, vy, ox, oy, s, p1, p2, p3, p4, lam, inv
 @njit(cache=True)
 def aei_inner_s(coef, w1x, w1y, w2x, w2y, us, vs, p1, p2, lam, inv_c, theta, tau, eps, n_irls, n_iter, tol,
                 tile_tol, active, g):
-    """Inner iterations for the occlusion time s in [0, 1] (flows fixed);
-    ``theta = 0`` means no TV on s (beta = 0: the pointwise minimiser)."""
+    """Inner iterations for the occlusion time s in [0, 1] (flows fixed),
+    pointwise step by the descent; ``theta = 0`` means no TV on s (beta = 0:
+    the pointwise minimiser)."""
     h, w = us.shape
-    tile_change = np.zeros(active.shape, np.float64)
-    ulist = [us]
-    ps = [p1, p2]
+    row_change = np.zeros((h, active.shape[1]))
+    row_total = np.zeros(h)
     step = tau / theta if theta > 0 else 0.0
     eps2 = eps * eps
-    tol2 = tol * tol
-    ttol2 = tile_tol * tile_tol
     visited = 0
     it = 0
     while it < n_iter:
         if tile_tol < 0:
             active[:, :] = 1
-        tiles = _tile_list(active)
-        if tiles.shape[0] == 0:
+        n = _count(active)
+        if n == 0:
             break
-        visited += tiles.shape[0]
-        tile_change[:, :] = 0.0
-        total = _aei_pass_s(tiles, coef, w1x, w1y, w2x, w2y, us, vs, p1, p2, lam, inv_c, theta, eps2, n_irls,
-                            tile_change)
+        visited += n
+        spans, count = _spans(active, w)
+        _aei_pass_s(spans, count, coef, w1x, w1y, w2x, w2y, us, vs, p1, p2, lam, inv_c, theta, eps2, n_irls,
+                    row_change, row_total)
         if theta > 0:
-            _dual_pass(tiles, ulist, ps, step, [g])
+            _dual_pass1(spans, count, us, p1, p2, step, g)
         it += 1
-        if tile_tol >= 0:
-            _update_active(tile_change, active, ttol2)
-        if total / (h * w) < tol2:
+        if _finish_iteration(row_change, row_total, active, tile_tol, h, w) < tol * tol:
             break
     return it, visited
 
@@ -646,16 +671,15 @@ def aei_s_table(img1, img2, blur, w1x, w1y, w2x, w2y, tau1, tau2, spacing, lam, 
     h, w = blur.shape
     nk = table.shape[2] - 1
     eps2 = eps * eps
-    tiles = _tile_list(active)
-    for k in prange(tiles.shape[0]):
-        r0 = tiles[k, 0] * TILE
-        c0 = tiles[k, 1] * TILE
+    spans, count = _spans(active, w)
+    for r in prange(h):
+        tr = r // TILE
         f1 = np.empty(nk + 1)
         e1 = np.empty(nk + 1)
         f2 = np.empty(nk + 1)
         e2 = np.empty(nk + 1)
-        for r in range(r0, min(r0 + TILE, h)):
-            for c in range(c0, min(c0 + TILE, w)):
+        for k in range(count[tr]):
+            for c in range(spans[tr, k, 0], spans[tr, k, 1]):
                 for part in range(2):
                     if part == 0:
                         vx = -w1x[r, c]
@@ -719,32 +743,29 @@ def _s_search(tab, u, inv_c):
 
 
 @njit(cache=True, parallel=True)
-def _aei_pass_s_search(tiles, table, us, vs, p1, p2, inv_c, theta, tile_change):
+def _aei_pass_s_search(spans, count, table, us, vs, p1, p2, inv_c, theta, row_change, row_total):
     h, w = us.shape
-    total = 0.0
-    for k in prange(tiles.shape[0]):
-        r0 = tiles[k, 0] * TILE
-        c0 = tiles[k, 1] * TILE
-        mx = 0.0
+    for r in prange(h):
+        tr = r // TILE
+        buf = np.empty(w)
         acc = 0.0
-        for r in range(r0, min(r0 + TILE, h)):
-            for c in range(c0, min(c0 + TILE, w)):
+        for k in range(count[tr]):
+            s0 = spans[tr, k, 0]
+            s1 = spans[tr, k, 1]
+            for c in range(s0, s1):
                 x0 = us[r, c]
                 v = _s_search(table[r, c], x0, inv_c)
                 vs[r, c] = v
                 if theta > 0:
-                    n = v + theta * _div(p1, p2, r, c, h, w)
-                    n = min(1.0, max(0.0, n))
+                    n = min(1.0, max(0.0, v + theta * _div(p1, p2, r, c, h, w)))
                 else:
                     n = v
                 ch = (n - x0) * (n - x0)
                 us[r, c] = n
+                buf[c] = ch
                 acc += ch
-                if ch > mx:
-                    mx = ch
-        tile_change[tiles[k, 0], tiles[k, 1]] = mx
-        total += acc
-    return total
+            _row_tiles(buf, s0, s1, row_change, r)
+        row_total[r] = acc
 
 
 @njit(cache=True)
@@ -752,28 +773,23 @@ def aei_inner_s_search(table, us, vs, p1, p2, inv_c, theta, tau, n_iter, tol, ti
     """Inner iterations for s with the exact tabulated data term (see
     :func:`aei_s_table`); otherwise as :func:`aei_inner_s`."""
     h, w = us.shape
-    tile_change = np.zeros(active.shape, np.float64)
-    ulist = [us]
-    ps = [p1, p2]
+    row_change = np.zeros((h, active.shape[1]))
+    row_total = np.zeros(h)
     step = tau / theta if theta > 0 else 0.0
-    tol2 = tol * tol
-    ttol2 = tile_tol * tile_tol
     visited = 0
     it = 0
     while it < n_iter:
         if tile_tol < 0:
             active[:, :] = 1
-        tiles = _tile_list(active)
-        if tiles.shape[0] == 0:
+        n = _count(active)
+        if n == 0:
             break
-        visited += tiles.shape[0]
-        tile_change[:, :] = 0.0
-        total = _aei_pass_s_search(tiles, table, us, vs, p1, p2, inv_c, theta, tile_change)
+        visited += n
+        spans, count = _spans(active, w)
+        _aei_pass_s_search(spans, count, table, us, vs, p1, p2, inv_c, theta, row_change, row_total)
         if theta > 0:
-            _dual_pass(tiles, ulist, ps, step, [g])
+            _dual_pass1(spans, count, us, p1, p2, step, g)
         it += 1
-        if tile_tol >= 0:
-            _update_active(tile_change, active, ttol2)
-        if total / (h * w) < tol2:
+        if _finish_iteration(row_change, row_total, active, tile_tol, h, w) < tol * tol:
             break
     return it, visited

@@ -419,8 +419,6 @@ def _interpolate(t: Triple, res, o: Options, sink, times) -> None:
 def run_tvl1(o: Options) -> None:
     import time
 
-    import numpy as np
-
     from .api import tvl1_flow
 
     if o.interpolate or o.times:
@@ -455,7 +453,6 @@ def run_tvl1(o: Options) -> None:
     if n == 0:
         raise UserError(f"{o.inputs[0]}: needs at least two frames")
     save_collected(o, collected)
-    del np
 
 
 def parse_floats(text: str | None, what: str, count: int | None = None) -> list[float] | None:

@@ -100,6 +100,7 @@ class Params:
     edge: float = 0.0
     edge_power: float = 0.8
     interp: str = "linear"
+    median_every: int = 1
 
     def replace(self, **changes) -> Params:
         return dataclasses.replace(self, **{k: v for k, v in changes.items() if v is not None})
@@ -140,7 +141,7 @@ class Params:
 #: 10 iterations, no early stops, the descent step for s.
 AEI_PRESETS = {
     "fast": Params(warps=3, iterations=10, irls=1, spacing=1.5, s_grid=8, tol=0.02, level_tol=0.01, tile_tol=0.01),
-    "balanced": Params(warps=5, iterations=10, irls=2, tol=0.005, level_tol=0.003, tile_tol=0.003),
+    "balanced": Params(warps=5, iterations=10, irls=1, s_grid=8, tol=0.005, level_tol=0.003, tile_tol=0.003),
     "accurate": Params(warps=10, iterations=20, irls=4, spacing=0.5, tol=0.0005, level_tol=0.0005,
                        tile_tol=2e-4),
     "paper": Params(levels=5, warps=10, iterations=10, tol=0.0, level_tol=0.0, tile_tol=-1.0, s_step="descent"),
@@ -149,8 +150,8 @@ AEI_PRESETS = {
 #: Two-frame TV-L1 presets.
 _TV = dict(alpha=1 / 40, theta=0.3, tau=0.25, median=2, edge=5.0, interp="cubic")
 TVL1_PRESETS = {
-    "fast": Params(warps=3, iterations=20, tol=0.02, level_tol=0.01, tile_tol=0.01, **_TV),
-    "balanced": Params(warps=5, iterations=30, tol=0.01, level_tol=0.005, tile_tol=0.005, **_TV),
+    "fast": Params(warps=3, iterations=20, tol=0.02, level_tol=0.01, tile_tol=0.01, median_every=100, **_TV),
+    "balanced": Params(warps=5, iterations=30, tol=0.01, level_tol=0.005, tile_tol=0.005, median_every=100, **_TV),
     "accurate": Params(warps=10, iterations=50, tol=0.003, level_tol=0.001, tile_tol=0.001, **_TV),
     "paper": Params(alpha=1 / 40, theta=0.3, tau=0.125, levels=5, warps=10, iterations=10, tol=0.0,
                     level_tol=0.0, tile_tol=-1.0),

@@ -159,7 +159,7 @@ def solve_tvl1(i0: np.ndarray, i1: np.ndarray, p: Params, init: np.ndarray | Non
         warped = np.empty_like(img3)
         duals = _zeros(size, 4)
         active = np.ones(_tiles_shape(size), np.uint8)
-        for _ in range(p.warps):
+        for wi in range(p.warps):
             (K.warp3_cubic if cubic else K.warp3)(img3, u1, u2, warped)
             gx = np.ascontiguousarray(warped[..., 1])
             gy = np.ascontiguousarray(warped[..., 2])
@@ -170,7 +170,7 @@ def solve_tvl1(i0: np.ndarray, i1: np.ndarray, p: Params, init: np.ndarray | Non
             stats.iterations += it
             stats.visited += vis
             stats.possible += it * active.size
-            if p.median:
+            if p.median and (wi % p.median_every == p.median_every - 1 or wi == p.warps - 1):
                 m1, m2 = _median(K, u1, p.median), _median(K, u2, p.median)
                 if p.tile_tol >= 0:
                     moved = _tile_max(np.abs(m1 - u1) + np.abs(m2 - u2), active.shape) > p.tile_tol
