@@ -90,12 +90,6 @@ def test_help_version_and_examples(tv):
         assert r.returncode == 0 and r.stdout.startswith(b"tvtools ")
 
 
-def test_not_implemented_tools_say_so(tv):
-    for name in ("tv-smear",):
-        r = run([tv(name)])
-        assert_one_line_error(r, "not implemented yet")
-
-
 def test_user_errors_are_one_line(tv, tmp_path):
     bad = tmp_path / "garbage.tvf"
     bad.write_bytes(b"\x89TVF\r\n\x1a\nxxxxxxxxxxxxxxxx")

@@ -21,6 +21,7 @@ COMMANDS = {
     "tv-prefilter": "tvtools.prefilter.cli",
     "tv-fourier": "tvtools.fourier.cli",
     "tv-aeiflow": "tvtools.aeiflow.cli",
+    "tv-smear": "tvtools.smear.cli",
 }
 
 _OPT = re.compile(r"(?<![\w-])--([a-z0-9][a-z0-9-]*)")

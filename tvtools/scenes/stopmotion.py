@@ -64,6 +64,62 @@ class _Keyframes:
         return float(np.hypot(b[0], b[1])), float(b[2])
 
 
+class _Orbit:
+    """Arcs (``motion=arc``): the puppet turns rigidly about a pivot ``radius`` px from its centre.
+
+    The orbit angle at integer frame k is phi0 + w k + sum_j a_j sin(2 pi f_j k + p_j): a mean step
+    of ``step`` px along the arc per frame (w = step / radius) with a +-30 % wobble of the speed.
+    The pose is (pivot + radius (cos phi, sin phi), phi - phi0): the puppet keeps its side towards the
+    pivot, like a pendulum or a propeller blade. ``phi`` is interpolated between frames (Catmull-Rom or
+    linearly), so the true loci are circular arcs about the pivot.
+    """
+
+    def __init__(self, rng, centre, step, radius, fps, cubic):
+        self.fps, self.cubic, self.r = float(fps), bool(cubic), float(radius)
+        self.pivot = np.array(centre, float)
+        self.phi0 = rng.uniform(0, 2 * np.pi)
+        self.w = step / radius if radius > 0 else 0.0
+        self.f = rng.uniform(0.01, 0.06, 2)
+        self.ph = rng.uniform(0, 2 * np.pi, 2)
+        # wobble: d/dk of a sin(2 pi f k) is at most 2 pi f a; keep it at 0.15 w per term
+        self.a = 0.15 * self.w / (2 * np.pi * self.f)
+
+    def _phi_key(self, k):
+        k = np.asarray(k, float)
+        return self.phi0 + self.w * k + (self.a * np.sin(2 * np.pi * self.f * k[..., None] + self.ph)).sum(-1)
+
+    def _to_pose(self, phi):
+        return (self.pivot[0] + self.r * np.cos(phi), self.pivot[1] + self.r * np.sin(phi), phi - self.phi0)
+
+    def key(self, k):
+        """Poses at integer frames ``k``: array k.shape + (3,) of (tx, ty, theta)."""
+        return np.stack(self._to_pose(self._phi_key(k)), axis=-1)
+
+    def pose(self, t):
+        z = np.asarray(t, float) * self.fps
+        k = np.floor(z)
+        s = z - k
+        p1, p2 = self._phi_key(k), self._phi_key(k + 1)
+        if not self.cubic:
+            phi = p1 + s * (p2 - p1)
+        else:
+            m1 = 0.5 * (p2 - self._phi_key(k - 1))
+            m2 = 0.5 * (self._phi_key(k + 2) - p1)
+            s2, s3 = s * s, s * s * s
+            phi = (2 * s3 - 3 * s2 + 1) * p1 + (s3 - 2 * s2 + s) * m1 + (-2 * s3 + 3 * s2) * p2 + (s3 - s2) * m2
+        return self._to_pose(phi)
+
+    def speed(self, t0, t1):
+        k = np.arange(np.floor(t0 * self.fps), np.floor(t1 * self.fps) + 1)
+        p0, p1, p2, p3 = (self._phi_key(k + d) for d in (-1, 0, 1, 2))
+        if self.cubic:
+            b = 1.5 * np.abs(p2 - p1) + 0.5 * np.abs(p2 - p0) + 0.5 * np.abs(p3 - p1)
+        else:
+            b = np.abs(p2 - p1)
+        w = float(b.max()) * self.fps
+        return self.r * w, w
+
+
 @register
 class StopMotion(LayeredScene):
     """Rigid textured puppets that translate and rotate between frames over a static textured set.
@@ -72,7 +128,9 @@ class StopMotion(LayeredScene):
     ``still(k)`` renders one as a stop-motion camera captures it, with no
     blur). The ground-truth *continuous* motion passes through every pose,
     interpolated per pose component by Catmull-Rom splines (``interp=cubic``,
-    C1) or linearly (``interp=linear``); :meth:`exposure` over any shutter
+    C1) or linearly (``interp=linear``); ``motion`` picks translation and
+    rotation (``mixed``), ``translate`` or ``rotate`` only, or ``arc``: each
+    puppet turns about a pivot (circular loci, the orbit angle interpolated); :meth:`exposure` over any shutter
     interval is then the true motion-blurred frame that tv-smear tries to
     synthesise (``blurred(k, shutter)`` centres the shutter on t_k), and
     :meth:`flow` / :meth:`occlusion` give its motion and occlusion.
@@ -86,6 +144,11 @@ class StopMotion(LayeredScene):
         Param("step", "float", 6.0, "RMS translation between frames in pixels", minimum=0.0),
         Param("turn", "float", 8.0, "RMS rotation between frames in degrees", minimum=0.0),
         Param("interp", "choice", "cubic", "motion between poses", choices=("cubic", "linear")),
+        Param("motion", "choice", "mixed", "kind of motion: mixed (translate and turn), translate only, "
+              "rotate only (in place), arc (turn about a pivot at distance radius)",
+              choices=("mixed", "translate", "rotate", "arc")),
+        Param("radius", "float", 0.15, "motion=arc: pivot distance as a fraction of min(width, height)",
+              minimum=0.0),
     )
 
     def _build(self):
@@ -103,7 +166,13 @@ class StopMotion(LayeredScene):
         self.layers = [Layer(self.texture(0, (0.42, 0.45, 0.4), 0.35), Static())]
         for i in range(n):
             centre = (self.width * (i + 1) / (n + 1), self.height * (0.4 + 0.2 * (i % 2)))
-            kf = _Keyframes(rng, centre, p["step"], np.deg2rad(p["turn"]), p["fps"], p["interp"] == "cubic")
+            cubic = p["interp"] == "cubic"
+            if p["motion"] == "arc":
+                kf = _Orbit(rng, centre, p["step"], p["radius"] * s, p["fps"], cubic)
+            else:
+                step = 0.0 if p["motion"] == "rotate" else p["step"]
+                turn = 0.0 if p["motion"] == "translate" else np.deg2rad(p["turn"])
+                kf = _Keyframes(rng, centre, step, turn, p["fps"], cubic)
             self.keys.append(kf)
             self.layers.append(Layer(self.texture(i + 1, means[i % 3], 0.18), Path(kf.pose, kf.speed),
                                      shapes[i % 3]))

@@ -1,0 +1,249 @@
+"""tv-smear against the peers, in one run: accuracy on the stopmotion scene's true motion blur, speed.
+
+Accuracy (--size, default 320x240; 24 frames/s; a 180-degree shutter, s = 1/48 s): for each scene
+(``translate``, ``rotate``, ``arc``: the stopmotion scene's ``motion`` parameter, 16 px per frame,
+15 degrees RMS turn; colour) the stills of frames 0..N-1 are the input and the scene's exact exposure
+over [t_k - s/2, t_k + s/2] the reference, on the middle frames. Rows:
+
+* (a) no blur: the still itself;
+* (b) averaging: (f[k-1] + f[k] + f[k+1]) / 3;
+* (c) ffmpeg ``minterpolate`` (mi_mode=mci, mc_mode=aobmc, me_mode=bidir, vsbmc=1) to 8x the rate, then
+  ``tmix`` over the 5 sub-frames spanning the shutter (the common open-source recipe), on 16-bit linear
+  frames (gbrp16le), the ffmpeg of imageio-ffmpeg;
+* tv-smear, linear and spline loci, with the median plate and with the clean plate (the set rendered
+  without its puppets; the paper: "if a clean background plate is not available, median filtering").
+
+PSNR (dB, peak 1) and SSIM (tvtools.smear.metrics, Gaussian window; equal to scikit-image's) of linear
+values, and the margin of the best tv-smear row over (c).
+
+Speed (640x480, colour): seconds per frame of tv-smear (API, after a warm-up frame) and of ffmpeg
+minterpolate+tmix on the same frames (8-bit y4m in, null out), on a busy scene (3 puppets, 16 px per
+frame) and a nearly static one (1 puppet, 1 px per frame) and a static one (no motion: copied).
+
+Real footage: the guitar clip of ../shared/data (every 20th frame, 24 frames, sRGB decoded to linear),
+a still of the result in the output folder.
+
+    python bench/smear.py [--out bench-out/smear] [--size 320x240] [--quick]
+
+Rendered scenes are cached in the output folder (a rerun skips the rendering).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import subprocess
+import sys
+import time
+
+import numpy as np
+
+FPS = 24.0
+SHUTTER = 0.5 / FPS
+SCENES = ("translate", "rotate", "arc")
+
+
+def scene_kw(motion, w, h, **extra):
+    return {**dict(width=w, height=h, fps=FPS, color=True, motion=motion, step=16.0, turn=15.0), **extra}
+
+
+def render(out, motion, w, h, n, ev, **extra):
+    """Stills 0..n-1, true blurred frames ``ev``, clean plate (cached as npz)."""
+    from tvtools.scenes import get_scene
+
+    tag = "_".join(f"{k}{v}" for k, v in sorted(extra.items()))
+    span = f"{ev[0]}-{ev[-1]}" if len(ev) else "none"
+    path = os.path.join(out, f"scene_{motion}_{w}x{h}_{n}_{span}{tag}.npz")
+    if os.path.exists(path):
+        d = np.load(path)
+        return d["stills"], d["true"], d["plate"]
+    sc = get_scene("stopmotion", **scene_kw(motion, w, h, **extra))
+    stills = np.stack([sc.still(k) for k in range(n)]).astype(np.float32)
+    true = np.stack([sc.blurred(k, SHUTTER) for k in ev]).astype(np.float32) if len(ev) else stills[:0].copy()
+    sc.layers = sc.layers[:1]
+    plate = sc.render(0.0).astype(np.float32)
+    np.savez(path, stills=stills, true=true, plate=plate)
+    return stills, true, plate
+
+
+def ffmpeg_exe():
+    import imageio_ffmpeg
+
+    return imageio_ffmpeg.get_ffmpeg_exe()
+
+
+MINTERP = "minterpolate=fps={fps}:mi_mode=mci:mc_mode=aobmc:me_mode=bidir:vsbmc=1"
+
+
+def ffmpeg_blur(stills, up=8):
+    """minterpolate to up x FPS, tmix over up/2 + 1 sub-frames (the shutter), frame k's centred window."""
+    n, h, w, _ = stills.shape
+    taps = up // 2 + 1
+    vf = f"format=gbrp16le,{MINTERP.format(fps=FPS * up)},tmix=frames={taps}"
+    raw = (np.clip(stills, 0, 1) * 65535 + 0.5).astype("<u2").tobytes()
+    r = subprocess.run([ffmpeg_exe(), "-v", "error", "-f", "rawvideo", "-pix_fmt", "rgb48le", "-s", f"{w}x{h}",
+                        "-r", str(FPS), "-i", "-", "-vf", vf, "-f", "rawvideo", "-pix_fmt", "rgb48le", "-"],
+                       input=raw, capture_output=True, check=True)
+    sub = np.frombuffer(r.stdout, "<u2").reshape(-1, h, w, 3).astype(np.float32) / 65535
+    # tmix output j mixes sub-frames j - taps + 1 .. j: centred on frame k at j = k * up + taps // 2
+    out = np.empty_like(stills)
+    for k in range(n):
+        j = min(k * up + taps // 2, sub.shape[0] - 1)
+        out[k] = sub[j]
+    return out
+
+
+def accuracy(out_dir, w, h, n, quick):
+    from tvtools.smear import smear
+    from tvtools.smear.background import median_plate
+    from tvtools.smear.metrics import psnr, ssim
+
+    ev = list(range(n // 2 - 2, n // 2 + 2)) if not quick else [n // 2]
+    rows = []
+    for motion in SCENES:
+        stills, true, plate = render(out_dir, motion, w, h, n, ev)
+        times = np.arange(n) / FPS
+        cand = {
+            "(a) no blur": stills[ev],
+            "(b) average of 3": np.stack([(stills[k - 1] + stills[k] + stills[k + 1]) / 3 for k in ev]),
+        }
+        t0 = time.perf_counter()
+        cand["(c) ffmpeg minterpolate+tmix"] = ffmpeg_blur(stills)[ev]
+        tff = time.perf_counter() - t0
+        med = median_plate(stills)
+        times_ours = {}
+        for pname, pl in (("median plate", med), ("clean plate", plate)):
+            for path in ("linear", "spline"):
+                t0 = time.perf_counter()
+                o = smear(stills, times, SHUTTER, background=pl, path=path)
+                times_ours[(pname, path)] = time.perf_counter() - t0
+                cand[f"tv-smear {path}, {pname}"] = o[ev]
+        res = {}
+        for name, imgs in cand.items():
+            p = float(np.mean([psnr(a, b) for a, b in zip(imgs, true, strict=True)]))
+            s = float(np.mean([ssim(a, b) for a, b in zip(imgs, true, strict=True)]))
+            res[name] = (p, s)
+        rows.append((motion, res, tff, times_ours))
+        still = np.concatenate([stills[ev[0]], cand["(c) ffmpeg minterpolate+tmix"][0],
+                                cand["tv-smear spline, clean plate"][0], true[0]], axis=1)
+        save_png(os.path.join(out_dir, f"{motion}_still_ffmpeg_ours_true.png"), still)
+    return rows
+
+
+def save_png(path, lin):
+    import imageio.v3 as iio
+
+    from tvtools.frames.ops import apply_gamma
+
+    iio.imwrite(path, (np.clip(apply_gamma(np.clip(lin, 0, 1), "srgb"), 0, 1) * 255 + 0.5).astype(np.uint8))
+
+
+def speed(out_dir, quick):
+    from tvtools.smear.background import median_plate
+
+    w, h = 640, 480
+    n = 5 if quick else 7
+    cases = [("busy (3 puppets, 16 px/frame)", dict(puppets=3)),
+             ("nearly static (1 puppet, 1 px/frame)", dict(puppets=1, step=1.0, turn=0.5))]
+    rows = []
+    for name, extra in cases:
+        motion = "mixed"
+        kw = dict(extra)
+        stills, _, plate = render(out_dir, motion, w, h, n, [], **kw)
+        rows.append((name, *time_ours_ffmpeg(stills, plate, median_plate)))
+    static = np.repeat(stills[:1], n, axis=0)
+    rows.append(("static (no motion)", *time_ours_ffmpeg(static, plate, median_plate)))
+    return rows
+
+
+def time_ours_ffmpeg(stills, plate, median_plate):
+    from tvtools.smear import Smearer, SmearParams
+
+    n = stills.shape[0]
+    res = {}
+    for path in ("linear", "spline"):
+        sm = Smearer(median_plate(stills), SmearParams(shutter=SHUTTER, path=path, value_range=1.0))
+        sm.push(stills[0], 0.0)  # warm-up (Numba kernels loaded, first tracking)
+        t0 = time.perf_counter()
+        k = 0
+        for i in range(1, n):
+            k += len(sm.push(stills[i], i / FPS))
+        k += len(sm.finish())
+        res[path] = (time.perf_counter() - t0) / max(k, 1)
+    h, w = stills.shape[1:3]
+    y4m = (np.clip(stills, 0, 1) * 255 + 0.5).astype(np.uint8).tobytes()
+    vf = f"{MINTERP.format(fps=FPS * 8)},tmix=frames=5,select=eq(mod(n\\,8)\\,2)"
+    t0 = time.perf_counter()
+    subprocess.run([ffmpeg_exe(), "-v", "error", "-f", "rawvideo", "-pix_fmt", "rgb24", "-s", f"{w}x{h}", "-r",
+                    str(FPS), "-i", "-", "-vf", vf, "-fps_mode", "passthrough", "-f", "null", "-"], input=y4m,
+                   check=True, capture_output=True)
+    tff = (time.perf_counter() - t0) / n
+    return res["linear"], res["spline"], tff
+
+
+def real_clip(out_dir):
+    """The guitar clip, every 20th frame: smeared without failing; a still saved."""
+    from tvtools.frames import read_all
+    from tvtools.prefilter.transfer import decode_unit
+    from tvtools.smear import smear
+
+    here = os.path.dirname(os.path.abspath(__file__))
+    clip = os.path.join(here, "..", "..", "shared", "data", "highspeed_video", "mit_vidmag", "guitar.mp4")
+    if not os.path.exists(clip):
+        return None
+    y4m = os.path.join(out_dir, "guitar_24.y4m")
+    subprocess.run([ffmpeg_exe(), "-v", "error", "-y", "-i", clip, "-vf", "select=not(mod(n\\,20))", "-frames:v",
+                    "24", "-fps_mode", "passthrough", "-pix_fmt", "yuv444p", "-f", "yuv4mpegpipe", y4m], check=True)
+    hdr, frames, _ = read_all(y4m)
+    lin = decode_unit(np.stack(frames).astype(np.float64) / 255, "srgb").astype(np.float32)
+    t0 = time.perf_counter()
+    out = smear(lin, np.arange(len(lin)) / FPS, 0.5 / FPS, path="spline")
+    el = time.perf_counter() - t0
+    k = len(lin) // 2
+    save_png(os.path.join(out_dir, "guitar_still_in_out.png"), np.concatenate([lin[k], out[k]], axis=1))
+    changed = float(np.mean(np.abs(out - lin) > 1e-4))
+    return lin.shape, el / len(lin), changed
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--out", default="bench-out/smear")
+    ap.add_argument("--size", default="320x240")
+    ap.add_argument("--frames", type=int, default=16)
+    ap.add_argument("--quick", action="store_true")
+    a = ap.parse_args(argv)
+    os.makedirs(a.out, exist_ok=True)
+    w, h = (int(v) for v in a.size.lower().split("x"))
+    print(f"# bench/smear.py  {platform.machine()}, {os.cpu_count()} cores, load {os.getloadavg()[0]:.1f}, "
+          f"python {sys.version.split()[0]}")
+    print(f"\n## accuracy: {w}x{h} colour, 24 fps, shutter 1/48 s, {a.frames} frames (PSNR dB / SSIM)\n")
+    rows = accuracy(a.out, w, h, a.frames, a.quick)
+    names = list(rows[0][1])
+    print("| method | " + " | ".join(r[0] for r in rows) + " |")
+    print("| --- |" + " --- |" * len(rows))
+    for nm in names:
+        print(f"| {nm} | " + " | ".join(f"{r[1][nm][0]:.2f} / {r[1][nm][1]:.4f}" for r in rows) + " |")
+    margins = []
+    for motion, res, _, _ in rows:
+        best = max((v[0], k) for k, v in res.items() if k.startswith("tv-smear"))
+        others = max(v[0] for k, v in res.items() if not k.startswith("tv-smear"))
+        margins.append(f"{motion}: best tv-smear ({best[1]}) {best[0] - res['(c) ffmpeg minterpolate+tmix'][0]:+.2f} dB "
+                       f"over (c), {best[0] - others:+.2f} dB over the best peer")
+    print("\n" + "\n".join(margins))
+    print("\n## speed: 640x480 colour, seconds per frame (ratio to ffmpeg minterpolate+tmix)\n")
+    print("| scene | tv-smear linear | tv-smear spline | ffmpeg minterpolate+tmix |")
+    print("| --- | --- | --- | --- |")
+    for name, lin, spl, tff in speed(a.out, a.quick):
+        print(f"| {name} | {lin:.3f} ({lin / tff:.2f}x) | {spl:.3f} ({spl / tff:.2f}x) | {tff:.3f} |")
+    rc = real_clip(a.out)
+    if rc is None:
+        print("\nreal clip: ../shared/data/highspeed_video/mit_vidmag/guitar.mp4 absent, skipped")
+    else:
+        shape, per, changed = rc
+        print(f"\nreal clip guitar.mp4 (every 20th frame, {shape[0]} frames {shape[2]}x{shape[1]}): {per:.3f} s per "
+              f"frame, {100 * changed:.1f}% of samples changed; still: {a.out}/guitar_still_in_out.png")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,489 @@
+"""The Python API: :func:`smear` (whole arrays) and :class:`Smearer` (a stream, frame by frame).
+
+Conventions: frames are arrays (row, column[, channel]) of linear
+intensities, any numeric type; times in seconds (a frame's time is the
+instant the stop-motion camera sampled, e.g. the middle of its exposure);
+motion vectors (dx, dy) in pixels; the virtual shutter ``shutter`` in
+seconds, centred on each frame's time (half before, half after).
+
+Per frame i (paper 003): moving pixels against the background plate
+(Eq. 1) -> blobs -> each blob's rigid motion into frame i + 1 (forward) and
+into frame i - 1 (backward, the sequence in reverse) by rotated-template
+NCC -> flow correction by TV-L1 between the rigid prediction and the actual
+neighbour -> loci (linear, or Catmull-Rom through i - 1 .. i + 2) -> Eq. 5
+accumulation of both halves -> compositing with the static pixel.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections import deque
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from tvtools.frames.errors import UserError
+
+from . import background as bg
+from .blobs import Blob, find_blobs, grow_labels
+from .correction import corrected, correction_flow, predict
+from .matching import track_blobs
+from .paths import PATHS, tangents
+from .splat import Weight, compose, parse_weight, splat
+
+REFINE = ("none", "fast", "balanced", "accurate")
+
+#: automatic foreground: only blobs matched at least this well give evidence of occluders
+FG_SCORE = 0.6
+
+
+class InputError(UserError, ValueError):
+    """Frames, times or parameters tv-smear cannot take."""
+
+
+@dataclass
+class SmearParams:
+    """Everything the method needs (see ``man tv-smear`` for the defaults' reasons).
+
+    Attributes
+    ----------
+    shutter : float
+        Virtual shutter s in seconds (half before, half after each frame's time).
+    path : {"linear", "spline"}
+        Loci between frames.
+    threshold : float
+        Moving pixels: |gray - gray(plate)| above this fraction of ``value_range`` (paper: 7.8 %).
+    value_range : float or None
+        The intensity scale's range (None: 1 for float frames, the type's maximum for integers).
+    min_area : int
+        Blobs smaller than this (pixels) are noise: not tracked, not smeared.
+    grow : int
+        Pixels each blob is grown by before it moves (its soft outline, which the threshold misses).
+    min_score : float
+        A blob whose best NCC is below this has no match (its motion comes from the other side).
+    ncc : {"zero-mean", "plain"}
+        Normalised cross-correlation with means removed, or Eq. 4 as printed.
+    refine : {"fast", "balanced", "accurate", "none"}
+        Flow correction by TV-L1 (tv-aeiflow's preset), or none.
+    max_correction : float
+        Largest correction of a rigid destination, px (also the TV-L1's expected motion).
+    weight : Weight or str
+        ``box`` or ``comet[:head=end|start][,decay=D]``.
+    foreground : None, "auto" or ndarray (H, W) bool
+        Occluders that moving pixels are not smeared over.
+    fill : {"plate", "frame"}
+        Static pixel for the time a moving pixel's own position is not visited: the background plate
+        (what the object uncovers) or the frame itself.
+    min_motion : float
+        Pixels moving less than this (px) in both directions are static (copied).
+    engine : {"numba", "numpy"}
+        Eq. 5 kernel or its numpy reference.
+    threads : int or None
+        Numba threads of the TV-L1 (default: tv-aeiflow's choice).
+    """
+
+    shutter: float
+    path: str = "linear"
+    threshold: float = bg.DEFAULT_THRESHOLD
+    value_range: float | None = None
+    min_area: int = 16
+    grow: int = 1
+    min_score: float = 0.5
+    ncc: str = "zero-mean"
+    refine: str = "fast"
+    max_correction: float = 8.0
+    weight: Weight | str = "box"
+    foreground: object = None
+    fill: str = "plate"
+    min_motion: float = 0.05
+    engine: str = "numba"
+    threads: int | None = None
+
+    def check(self) -> None:
+        if not (math.isfinite(self.shutter) and self.shutter >= 0):
+            raise InputError(f"the shutter must be a finite duration >= 0 s, got {self.shutter}")
+        if self.path not in PATHS:
+            raise InputError(f"path must be one of {', '.join(PATHS)}, got {self.path!r}")
+        if not (math.isfinite(self.threshold) and 0 < self.threshold < 1):
+            raise InputError(f"threshold must be a fraction in (0, 1), got {self.threshold}")
+        if self.value_range is not None and not (math.isfinite(self.value_range) and self.value_range > 0):
+            raise InputError(f"value_range must be positive, got {self.value_range}")
+        if self.ncc not in ("zero-mean", "plain"):
+            raise InputError(f"ncc must be zero-mean or plain, got {self.ncc!r}")
+        if self.refine not in REFINE:
+            raise InputError(f"refine must be one of {', '.join(REFINE)}, got {self.refine!r}")
+        if self.fill not in ("plate", "frame"):
+            raise InputError(f"fill must be plate or frame, got {self.fill!r}")
+        if self.min_area < 1 or self.grow < 0:
+            raise InputError("min_area must be >= 1 and grow >= 0")
+        if not (-1 <= self.min_score <= 1):
+            raise InputError(f"min_score must be in [-1, 1], got {self.min_score}")
+        if not (math.isfinite(self.max_correction) and self.max_correction >= 0):
+            raise InputError("max_correction must be >= 0")
+        if self.engine not in ("numba", "numpy"):
+            raise InputError(f"engine must be numba or numpy, got {self.engine!r}")
+        if isinstance(self.weight, str):
+            self.weight = parse_weight(self.weight)
+
+
+@dataclass
+class Stats:
+    """Counters and seconds per stage, over the whole stream."""
+
+    frames: int = 0
+    static_frames: int = 0
+    blobs: int = 0
+    matched: int = 0
+    moving_pixels: int = 0
+    seconds: dict = field(default_factory=lambda: dict(segment=0.0, track=0.0, correct=0.0, smear=0.0))
+    scores: list = field(default_factory=list)
+
+
+@dataclass
+class _Frame:
+    index: int
+    t: float
+    data: np.ndarray          # float64 (H, W, C)
+    gray: np.ndarray          # float32 (H, W)
+    mask: np.ndarray          # Eq. 1
+    labels0: np.ndarray       # blobs of the moving mask
+    labels: np.ndarray        # grown
+    blobs: list[Blob]
+    ys: np.ndarray            # pixels that move with a blob (labels > 0)
+    xs: np.ndarray
+    fwd: np.ndarray | None = None   # (n, 2) destinations in frame i + 1, NaN: unknown
+    bwd: np.ndarray | None = None   # (n, 2) destinations in frame i - 1
+    _dense: dict = field(default_factory=dict)
+
+    @property
+    def moving_image(self) -> np.ndarray:
+        return np.where(self.labels0 > 0, self.gray, np.float32(0))
+
+    def dense(self, which: str) -> np.ndarray:
+        """Displacement map (H, W, 2), NaN where unknown or static."""
+        if which not in self._dense:
+            H, W = self.gray.shape
+            m = np.full((H, W, 2), np.nan, np.float64)
+            dest = self.fwd if which == "fwd" else self.bwd
+            if dest is not None and self.ys.size:
+                m[self.ys, self.xs, 0] = dest[:, 0] - self.xs
+                m[self.ys, self.xs, 1] = dest[:, 1] - self.ys
+            self._dense[which] = m
+        return self._dense[which]
+
+
+def _as_float(frame) -> np.ndarray:
+    a = np.asarray(frame)
+    if a.dtype.kind not in "fiub":
+        raise InputError(f"frames must be numeric, got dtype {a.dtype}")
+    a = a.astype(np.float64)
+    if a.ndim == 2:
+        a = a[..., None]
+    if a.ndim != 3:
+        raise InputError(f"a frame must be (H, W) or (H, W, C), got shape {np.shape(frame)}")
+    return a
+
+
+def default_range(dtype) -> float:
+    dt = np.dtype(dtype)
+    return float(np.iinfo(dt).max) if dt.kind in "iu" else 1.0
+
+
+class Smearer:
+    """Image-based motion blur of a frame stream with a sliding window.
+
+    ``push(frame, t)`` returns the output frames that became ready (a list of (array, t));
+    ``finish()`` the rest. Output k is frame k smeared over [t_k - s/2, t_k + s/2], of the input's
+    shape and dtype. Holds 3 frames (``path="linear"``) or 5 (``"spline"``).
+
+    Parameters
+    ----------
+    plate : ndarray (H, W[, C])
+        The background plate (see :func:`tvtools.smear.background.median_plate`).
+    params : SmearParams
+    dtype : numpy dtype, optional
+        Output type (default: the first frame's).
+    """
+
+    def __init__(self, plate, params: SmearParams, dtype=None):
+        params.check()
+        self.p = params
+        self.plate = _as_float(plate)
+        self.shape = self.plate.shape
+        if not np.isfinite(self.plate).all():
+            raise InputError("the background plate has NaN/Inf samples")
+        self.plate2 = self.plate[..., 0] if self.shape[2] == 1 else self.plate
+        self.plate_gray = bg.gray(self.plate2)
+        self.dtype = None if dtype is None else np.dtype(dtype)
+        self.range = params.value_range
+        self.window: deque[_Frame] = deque()
+        self.next_out = 0
+        self.count = 0
+        self.stats = Stats()
+        fg = params.foreground
+        self.auto_fg = isinstance(fg, str) and fg == "auto"
+        self.fg_votes = np.zeros(self.shape[:2], np.int32)
+        if fg is None or self.auto_fg:
+            self.fg = np.zeros(self.shape[:2], bool)
+        else:
+            self.fg = np.asarray(fg, bool)
+            if self.fg.shape != self.shape[:2]:
+                raise InputError(f"the foreground mask is {self.fg.shape[1]}x{self.fg.shape[0]}, the frames "
+                                 f"{self.shape[1]}x{self.shape[0]}")
+        self.lag = 2 if params.path == "spline" else 1
+        self._last_t = None
+
+    # -- per frame ------------------------------------------------------------
+
+    def _segment(self, data: np.ndarray, index: int, t: float) -> _Frame:
+        t0 = time.perf_counter()
+        g = bg.gray(data[..., 0] if data.shape[2] == 1 else data)
+        mask = bg.moving_mask(data[..., 0] if data.shape[2] == 1 else data, self.plate2, self.p.threshold * self.range)
+        labels0, blobs = find_blobs(mask, g, min_area=self.p.min_area)
+        labels = grow_labels(labels0, self.p.grow)
+        ys, xs = np.nonzero(labels)
+        self.stats.seconds["segment"] += time.perf_counter() - t0
+        return _Frame(index, t, data, g, mask, labels0, labels, blobs, ys, xs)
+
+    def _track(self, a: _Frame, b: _Frame) -> np.ndarray:
+        """Destinations (n_a, 2) of a's moving pixels in b; NaN where the blob has no match."""
+        dest = np.full((a.ys.size, 2), np.nan)
+        if not a.blobs:
+            return dest
+        t0 = time.perf_counter()
+        rigids = track_blobs(a.gray, a.labels0, a.blobs, b.moving_image, b.blobs, plain=self.p.ncc == "plain",
+                             min_score=self.p.min_score)
+        self.stats.blobs += len(a.blobs)
+        self.stats.matched += sum(r is not None for r in rigids)
+        self.stats.scores += [r.score for r in rigids if r is not None]
+        lab = a.labels[a.ys, a.xs]
+        for blob, r in zip(a.blobs, rigids, strict=True):
+            if r is None:
+                continue
+            sel = lab == blob.label
+            dx, dy = r.apply(a.xs[sel], a.ys[sel])
+            dest[sel, 0], dest[sel, 1] = dx, dy
+        t1 = time.perf_counter()
+        self.stats.seconds["track"] += t1 - t0
+        if any(r is not None for r in rigids) and (self.p.refine != "none" or self.auto_fg):
+            pred, covered = predict(a.gray, self.plate_gray, a.labels, a.blobs, rigids)
+            if self.p.refine != "none":
+                flow = correction_flow(pred, b.gray, (covered > 0) | (b.labels > 0), preset=self.p.refine,
+                                       max_motion=max(self.p.max_correction, 1.0), threads=self.p.threads)
+                ok = np.isfinite(dest[:, 0])
+                cx, cy = corrected(dest[ok, 0], dest[ok, 1], flow, limit=self.p.max_correction)
+                dest[ok, 0], dest[ok, 1] = cx, cy
+            if self.auto_fg:
+                sure = [r if r is not None and r.score >= FG_SCORE else None for r in rigids]
+                if any(r is not None for r in sure):
+                    pred_s, cov_s = predict(a.gray, self.plate_gray, a.labels, a.blobs, sure)
+                    self._foreground_evidence(pred_s, cov_s, b)
+            self.stats.seconds["correct"] += time.perf_counter() - t1
+        return dest
+
+    def _foreground_evidence(self, pred, covered, b: _Frame) -> None:
+        """Automatic occluders: where a blob is predicted (well inside its outline) and would be visible
+        against the plate, but frame b shows the static plate, something static stands in front."""
+        from scipy import ndimage
+
+        inner = ndimage.binary_erosion(covered > 0, iterations=2)
+        thr = self.p.threshold * self.range
+        ev = inner & ~b.mask & (np.abs(pred - self.plate_gray) > 2 * thr)
+        ev = ndimage.binary_opening(ev, structure=np.ones((3, 3), bool))
+        self.fg_votes += ev
+        self.fg = ndimage.binary_closing(self.fg_votes > 0, structure=np.ones((3, 3), bool))
+
+    # -- output ---------------------------------------------------------------
+
+    def _period(self, f: _Frame, other: _Frame | None) -> float | None:
+        return abs(other.t - f.t) if other is not None and other.t != f.t else None
+
+    def _render(self, k: int) -> tuple[np.ndarray, float]:
+        idx = {f.index: f for f in self.window}
+        f = idx[k]
+        prv, nxt = idx.get(k - 1), idx.get(k + 1)
+        self.stats.frames += 1
+        s = self.p.shutter
+        if f.ys.size == 0 or s == 0 or (prv is None and nxt is None):
+            self.stats.static_frames += 1
+            return self._cast(f.data, f.data, None), f.t
+        t0 = time.perf_counter()
+        tf = self._period(f, nxt)
+        tb = self._period(f, prv)
+        tf = tf or tb
+        tb = tb or tf
+        p0 = np.stack([f.xs, f.ys], -1).astype(np.float64)
+        fd = (f.fwd - p0) if f.fwd is not None else np.full_like(p0, np.nan)
+        bd = (f.bwd - p0) if f.bwd is not None else np.full_like(p0, np.nan)
+        fk, bk = np.isfinite(fd[:, 0]), np.isfinite(bd[:, 0])
+        # one side unknown (an end of the stream, no match): constant velocity from the other
+        fd = np.where((~fk & bk)[:, None], -bd * (tf / tb), fd)
+        bd = np.where((~bk & fk)[:, None], -fd * (tb / tf), bd)
+        fd, bd = np.nan_to_num(fd), np.nan_to_num(bd)
+        moving = np.maximum(np.hypot(*fd.T), np.hypot(*bd.T)) >= self.p.min_motion
+        if not moving.any():
+            self.stats.static_frames += 1
+            return self._cast(f.data, f.data, None), f.t
+        self.stats.moving_pixels += int(moving.sum())
+        p0, fd, bd = p0[moving], fd[moving], bd[moving]
+        ys, xs = f.ys[moving], f.xs[moving]
+        p1, q1 = p0 + fd, p0 + bd
+        p2 = q2 = None
+        dt_far_f = dt_far_b = tf
+        if self.p.path == "spline":
+            nn = idx.get(k + 2)
+            p2 = self._chain(nxt, "fwd", p1)
+            q2 = self._chain(prv, "bwd", q1)
+            dt_far_f = self._period(nxt, nn) or tf if nxt is not None else tf
+            pp = idx.get(k - 2)
+            dt_far_b = self._period(prv, pp) or tb if prv is not None else tb
+        m0f, m1f = tangents(p0, p1, q1, p2, mode=self.p.path, dt=tf, dt_other=tb, dt_far=dt_far_f)
+        m0b, m1b = tangents(p0, q1, p1, q2, mode=self.p.path, dt=tb, dt_other=tf, dt_far=dt_far_b)
+        H, W, C = f.data.shape
+        acc = np.zeros((H, W, C), np.float64)
+        occ = np.zeros((H, W), np.float64)
+        colours = f.data[ys, xs]
+        w = self.p.weight
+        splat(xs, ys, colours, np.concatenate([p1, m0f, m1f], 1), 0.5 * s / tf, 0.5 * s, w, True, self.fg, acc, occ,
+              engine=self.p.engine)
+        splat(xs, ys, colours, np.concatenate([q1, m0b, m1b], 1), 0.5 * s / tb, 0.5 * s, w, False, self.fg, acc,
+              occ, engine=self.p.engine)
+        mov = np.zeros((H, W), bool)
+        mov[ys, xs] = True
+        if self.p.fill == "plate":
+            static = np.where(mov[..., None], self.plate, f.data)
+        else:
+            static = f.data
+        out = compose(f.data, static, acc, occ, mov, s, dtype=np.float64)
+        self.stats.seconds["smear"] += time.perf_counter() - t0
+        return self._cast(out, f.data, (occ > 0) | mov), f.t
+
+    def _chain(self, nb: _Frame | None, which: str, pts: np.ndarray) -> np.ndarray | None:
+        """Positions two frames away: the neighbour's own motion looked up at ``pts`` (nearest pixel)."""
+        if nb is None:
+            return None
+        m = nb.dense(which)
+        H, W = m.shape[:2]
+        ix, iy = np.rint(pts[:, 0]).astype(np.intp), np.rint(pts[:, 1]).astype(np.intp)
+        ok = (ix >= 0) & (ix < W) & (iy >= 0) & (iy < H)
+        d = np.full_like(pts, np.nan)
+        d[ok] = m[iy[ok], ix[ok]]
+        return pts + d
+
+    def _cast(self, out: np.ndarray, src: np.ndarray, touched) -> np.ndarray:
+        dt = self.dtype
+        if dt.kind in "iu":
+            info = np.iinfo(dt)
+            res = np.clip(np.rint(out), info.min, info.max).astype(dt)
+        else:
+            res = out.astype(dt)
+        return res[..., 0] if self._gray_in else res
+
+    # -- the stream -------------------------------------------------------------
+
+    def push(self, frame, t: float) -> list[tuple[np.ndarray, float]]:
+        """Add frame ``count`` at time ``t`` (seconds); returns the outputs now complete."""
+        raw = np.asarray(frame)
+        if self.dtype is None:
+            self.dtype = raw.dtype
+        if self.range is None:
+            self.range = default_range(raw.dtype)
+        self._gray_in = raw.ndim == 2
+        data = _as_float(raw)
+        if data.shape != self.shape:
+            raise InputError(f"frame {self.count} is {data.shape[1]}x{data.shape[0]}x{data.shape[2]}, "
+                             f"the plate {self.shape[1]}x{self.shape[0]}x{self.shape[2]}")
+        if not np.isfinite(data).all():
+            raise InputError(f"frame {self.count} has {int((~np.isfinite(data)).sum())} NaN/Inf samples")
+        t = float(t)
+        if not math.isfinite(t) or (self._last_t is not None and not t > self._last_t):
+            raise InputError(f"frame {self.count}: times must be finite and increasing (got {t} after "
+                             f"{self._last_t})")
+        self._last_t = t
+        cur = self._segment(data, self.count, t)
+        self.count += 1
+        if self.window:
+            prev = self.window[-1]
+            prev.fwd = self._track(prev, cur)
+            cur.bwd = self._track(cur, prev)
+        self.window.append(cur)
+        out = []
+        while self.next_out <= cur.index - self.lag:
+            out.append(self._emit())
+        return out
+
+    def _emit(self):
+        r = self._render(self.next_out)
+        self.next_out += 1
+        while self.window and self.window[0].index < self.next_out - 2:
+            self.window.popleft()
+        return r
+
+    def finish(self) -> list[tuple[np.ndarray, float]]:
+        """The remaining outputs (the last ``lag`` frames, with what is known of their motion)."""
+        out = []
+        while self.next_out < self.count:
+            out.append(self._emit())
+        return out
+
+
+def smear(frames, times, shutter: float, *, background=None, **params) -> np.ndarray:
+    """Motion blur for stop-motion frames (paper 003).
+
+    Parameters
+    ----------
+    frames : array_like (N, H, W) or (N, H, W, C)
+        The frames, linear intensities, any numeric type.
+    times : array_like (N,)
+        Each frame's time in seconds (increasing).
+    shutter : float
+        The virtual shutter s in seconds, centred on each frame's time.
+    background : array_like (H, W[, C]), optional
+        The clean background plate; default the per-pixel temporal median of ``frames``.
+    **params
+        Any :class:`SmearParams` field (``path``, ``threshold``, ``weight``, ``foreground`` ...).
+
+    Returns
+    -------
+    ndarray like ``frames``
+        Frame k smeared over [t_k - s/2, t_k + s/2].
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from tvtools.smear import smear
+    >>> frames = np.zeros((3, 32, 48), np.float32)
+    >>> for k in range(3):
+    ...     frames[k, 10:20, 8 + 8 * k : 18 + 8 * k] = 1.0      # a square, 8 px right per frame
+    >>> out = smear(frames, [0.0, 1.0, 2.0], 0.5, background=np.zeros((32, 48), np.float32), refine="none")
+    >>> frames[1, 15, 14], frames[1, 15, 27]                 # the square covers columns 16..25
+    (np.float32(0.0), np.float32(0.0))
+    >>> bool(out[1, 15, 14] > 0.1 and out[1, 15, 27] > 0.1)   # streaks 2 px to both sides
+    True
+    """
+    arr = np.asarray(frames)
+    if arr.ndim not in (3, 4) or arr.shape[0] == 0:
+        raise InputError(f"frames must be (N, H, W) or (N, H, W, C) with N >= 1, got shape {arr.shape}")
+    times = np.asarray(times, np.float64).reshape(-1)
+    if times.size != arr.shape[0]:
+        raise InputError(f"{arr.shape[0]} frames but {times.size} times")
+    if not np.isfinite(arr).all():
+        raise InputError(f"{int((~np.isfinite(arr)).sum())} NaN/Inf samples in the frames")
+    plate = bg.median_plate(arr) if background is None else np.asarray(background)
+    if plate.shape != arr.shape[1:]:
+        raise InputError(f"the background is {plate.shape}, a frame {arr.shape[1:]}")
+    sm = Smearer(plate, SmearParams(shutter=float(shutter), **params), dtype=arr.dtype)
+    out = np.empty_like(arr)
+    k = 0
+    for i in range(arr.shape[0]):
+        for o, _ in sm.push(arr[i], times[i]):
+            out[k] = o
+            k += 1
+    for o, _ in sm.finish():
+        out[k] = o
+        k += 1
+    return out
+
+
+__all__ = ["InputError", "REFINE", "SmearParams", "Smearer", "Stats", "default_range", "smear"]

@@ -1,0 +1,239 @@
+"""Blob tracking by rotated-template normalised cross-correlation (paper 003, Sec. 2.2, Eq. 4).
+
+Each blob b of frame i is rotated by one angle per blob of frame i + 1 (the
+difference of their moment orientations) and by none, and every rendition
+is matched, at every translation, against the moving image of frame i + 1
+(its moving pixels, zero elsewhere); the best score gives the blob's rigid
+motion. Then the angle is refined by a local search (halving steps from 4
+degrees), each step re-matching the translation near the best one.
+
+Scores: ``ncc="zero-mean"`` (default) removes the means of template and
+window before Eq. 4 (the usual normalised cross-correlation; a placement on
+a flat bright area then scores low), ``ncc="plain"`` is Eq. 4 as printed.
+Windows are the template's bounding box; the template is zero outside the
+blob, as the moving image is outside moving pixels, so the silhouette
+counts as much as the texture. Sub-pixel translation from a parabola
+through the peak and its neighbours.
+
+Coordinates: x column, y row (down), pixels; angles radians, positive
+clockwise on screen.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .blobs import Blob
+
+
+@dataclass
+class Rigid:
+    """A rigid motion: x' = R(phi) (x - c) + c', c = (cx, cy), c' = (tx, ty).
+
+    ``score``: the best normalised cross-correlation (1: perfect)."""
+
+    phi: float
+    cx: float
+    cy: float
+    tx: float
+    ty: float
+    score: float
+
+    def apply(self, xs, ys):
+        c, s = math.cos(self.phi), math.sin(self.phi)
+        dx, dy = np.asarray(xs, np.float64) - self.cx, np.asarray(ys, np.float64) - self.cy
+        return c * dx - s * dy + self.tx, s * dx + c * dy + self.ty
+
+    def inverse(self, xs, ys):
+        c, s = math.cos(self.phi), math.sin(self.phi)
+        dx, dy = np.asarray(xs, np.float64) - self.tx, np.asarray(ys, np.float64) - self.ty
+        return c * dx + s * dy + self.cx, -s * dx + c * dy + self.cy
+
+    def reversed(self) -> Rigid:
+        """The inverse motion, as a Rigid about c'."""
+        return Rigid(-self.phi, self.tx, self.ty, self.cx, self.cy, self.score)
+
+
+def wrap_half_turn(a: float) -> float:
+    """Angle folded into (-pi/2, pi/2] (orientations are axes: theta and theta + pi are the same)."""
+    return float(a - math.pi * math.ceil((a - math.pi / 2) / math.pi))
+
+
+def rotated_template(source: np.ndarray, blob: Blob, phi: float) -> tuple[np.ndarray, float, float]:
+    """The blob's masked intensities rotated by ``phi`` about its centroid.
+
+    ``source``: the frame's grayscale with every pixel outside this blob set to 0. Returns
+    (T, oy, ox): the template (h, w) float32 and the centroid's position in it (row, column).
+    """
+    from scipy import ndimage
+
+    c, s = math.cos(phi), math.sin(phi)
+    dx = blob.xs - blob.cx
+    dy = blob.ys - blob.cy
+    rx = c * dx - s * dy
+    ry = s * dx + c * dy
+    x0, x1 = math.floor(rx.min()) - 1, math.ceil(rx.max()) + 1
+    y0, y1 = math.floor(ry.min()) - 1, math.ceil(ry.max()) + 1
+    gy, gx = np.mgrid[y0 : y1 + 1, x0 : x1 + 1].astype(np.float64)
+    sx = c * gx + s * gy + blob.cx
+    sy = -s * gx + c * gy + blob.cy
+    t = ndimage.map_coordinates(source, [sy, sx], order=1, mode="constant", cval=0.0, prefilter=False)
+    return t.astype(np.float32), float(-y0), float(-x0)
+
+
+def _box_sums(img: np.ndarray, h: int, w: int) -> np.ndarray:
+    """Sums of ``img`` (zero-padded) over every h x w window of a full correlation: shape (H + h - 1, W + w - 1),
+    element [i, j] is the window whose top-left pixel is (i - h + 1, j - w + 1)."""
+    p = np.pad(img.astype(np.float64), ((h, h - 1), (w, w - 1)))
+    ii = p.cumsum(0).cumsum(1)
+    return ii[h:, w:] - ii[:-h, w:] - ii[h:, :-w] + ii[:-h, :-w]
+
+
+def ncc_map(image: np.ndarray, template: np.ndarray, *, plain: bool = False) -> np.ndarray:
+    """Normalised cross-correlation (Eq. 4) of ``template`` at every offset of a full correlation with
+    ``image`` (both zero outside): array (H + h - 1, W + w - 1), element [i, j] for the template's
+    top-left pixel at (i - h + 1, j - w + 1). ``plain``: Eq. 4 as printed; else zero-mean."""
+    from scipy.signal import fftconvolve
+
+    h, w = template.shape
+    t = template.astype(np.float64)
+    n = float(h * w)
+    s1 = _box_sums(image, h, w)
+    s2 = _box_sums(np.square(image, dtype=np.float64), h, w)
+    if plain:
+        num = fftconvolve(image.astype(np.float64), t[::-1, ::-1], mode="full")
+        den = np.sqrt(np.maximum(s2, 0.0) * float((t * t).sum()))
+    else:
+        t0 = t - t.mean()
+        num = fftconvolve(image.astype(np.float64), t0[::-1, ::-1], mode="full")
+        den = np.sqrt(np.maximum(s2 - s1 * s1 / n, 0.0) * float((t0 * t0).sum()))
+    tiny = 1e-9 * max(float(den.max()), 1e-30)
+    out = np.zeros_like(num)
+    ok = den > tiny
+    out[ok] = num[ok] / den[ok]
+    return np.clip(out, -1.0, 1.0)
+
+
+def _peak(m: np.ndarray) -> tuple[float, float, float]:
+    """(score, row, column) of the maximum, with a parabola's sub-pixel offset in each axis."""
+    i, j = np.unravel_index(int(np.argmax(m)), m.shape)
+    v = float(m[i, j])
+    fy = fx = 0.0
+    if 0 < i < m.shape[0] - 1:
+        a, b = float(m[i - 1, j]), float(m[i + 1, j])
+        d = a - 2 * v + b
+        if d < 0:
+            fy = float(np.clip(0.5 * (a - b) / d, -0.5, 0.5))
+    if 0 < j < m.shape[1] - 1:
+        a, b = float(m[i, j - 1]), float(m[i, j + 1])
+        d = a - 2 * v + b
+        if d < 0:
+            fx = float(np.clip(0.5 * (a - b) / d, -0.5, 0.5))
+    return v, i + fy, j + fx
+
+
+class Target:
+    """The next frame's moving image (grayscale, zero outside moving pixels), ready to be searched."""
+
+    def __init__(self, moving_image: np.ndarray):
+        self.full = np.asarray(moving_image, np.float32)
+        nz = np.nonzero(self.full)
+        self.empty = nz[0].size == 0
+        if not self.empty:
+            self.y0, self.y1 = int(nz[0].min()), int(nz[0].max()) + 1
+            self.x0, self.x1 = int(nz[1].min()), int(nz[1].max()) + 1
+            self.crop = self.full[self.y0 : self.y1, self.x0 : self.x1]
+
+    def search(self, template, oy, ox, *, plain=False):
+        """Global search: (score, cx', cy') where the template's centre lands best."""
+        m = ncc_map(self.crop, template, plain=plain)
+        h, w = template.shape
+        v, i, j = _peak(m)
+        return v, self.x0 + (j - w + 1) + ox, self.y0 + (i - h + 1) + oy
+
+    def local(self, template, oy, ox, cx, cy, radius: int, *, plain=False):
+        """Search only translations within ``radius`` px of centre (cx, cy): (score, cx', cy')."""
+        h, w = template.shape
+        ty = int(round(cy - oy))  # top-left of the template at the expected centre
+        tx = int(round(cx - ox))
+        r = int(radius)
+        H, W = self.full.shape
+        wy0, wx0 = ty - r, tx - r
+        win = np.zeros((h + 2 * r, w + 2 * r), np.float32)
+        sy0, sx0 = max(wy0, 0), max(wx0, 0)
+        sy1, sx1 = min(wy0 + h + 2 * r, H), min(wx0 + w + 2 * r, W)
+        if sy1 > sy0 and sx1 > sx0:
+            win[sy0 - wy0 : sy1 - wy0, sx0 - wx0 : sx1 - wx0] = self.full[sy0:sy1, sx0:sx1]
+        m = ncc_map(win, template, plain=plain)[h - 1 : h + 2 * r, w - 1 : w + 2 * r]
+        v, i, j = _peak(m)
+        return v, wx0 + j + ox, wy0 + i + oy
+
+
+def track_blob(source: np.ndarray, blob: Blob, target: Target, angles, *, plain: bool = False,
+               refine_angle: bool = True) -> Rigid | None:
+    """The best rigid motion of ``blob`` into ``target`` over the rotation candidates ``angles``
+    (radians), then a local refinement of the angle. None when the target has no moving pixels."""
+    if target.empty:
+        return None
+    best = None
+    for a in angles:
+        t, oy, ox = rotated_template(source, blob, a)
+        v, cx, cy = target.search(t, oy, ox, plain=plain)
+        if best is None or v > best[0]:
+            best = (v, a, cx, cy)
+    v, a, cx, cy = best
+    if refine_angle:
+        step = math.radians(4.0)
+        while step >= math.radians(0.25) - 1e-12:
+            moved = False
+            for cand in (a - step, a + step):
+                t, oy, ox = rotated_template(source, blob, cand)
+                vv, x, y = target.local(t, oy, ox, cx, cy, 3, plain=plain)
+                if vv > v + 1e-6:
+                    v, a, cx, cy, moved = vv, cand, x, y, True
+                    break
+            if not moved:
+                step *= 0.5
+        t, oy, ox = rotated_template(source, blob, a)
+        vv, x, y = target.local(t, oy, ox, cx, cy, 2, plain=plain)
+        if vv >= v:
+            v, cx, cy = vv, x, y
+    return Rigid(float(a), blob.cx, blob.cy, float(cx), float(cy), float(v))
+
+
+def candidate_angles(blob: Blob, others: list[Blob]) -> list[float]:
+    """No rotation, plus one per blob of the next frame: the difference of the moment orientations."""
+    out = [0.0]
+    for b in others:
+        a = wrap_half_turn(b.theta - blob.theta)
+        if all(abs(a - o) > math.radians(1.0) for o in out):
+            out.append(a)
+    return out
+
+
+def track_blobs(gray_a: np.ndarray, labels_a: np.ndarray, blobs_a: list[Blob], moving_b: np.ndarray,
+                blobs_b: list[Blob], *, plain: bool = False, min_score: float = 0.5,
+                refine_angle: bool = True) -> list[Rigid | None]:
+    """Rigid motion of every blob of frame a into frame b (None: no match scoring ``min_score``).
+
+    ``gray_a``: frame a's grayscale; ``labels_a``: its blob labels; ``moving_b``: frame b's
+    grayscale with non-moving pixels set to 0; ``blobs_b``: frame b's blobs (for the angles).
+    """
+    target = Target(moving_b)
+    out: list[Rigid | None] = []
+    for blob in blobs_a:
+        y0, y1, x0, x1 = blob.bbox
+        source = np.zeros_like(gray_a, dtype=np.float32)
+        sel = labels_a[y0:y1, x0:x1] == blob.label
+        source[y0:y1, x0:x1][sel] = gray_a[y0:y1, x0:x1][sel]
+        r = track_blob(source, blob, target, candidate_angles(blob, blobs_b), plain=plain,
+                       refine_angle=refine_angle)
+        out.append(r if r is not None and r.score >= min_score else None)
+    return out
+
+
+__all__ = ["Rigid", "Target", "candidate_angles", "ncc_map", "rotated_template", "track_blob", "track_blobs",
+           "wrap_half_turn"]
