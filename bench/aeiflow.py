@@ -27,7 +27,10 @@ Sections (``--sections``, default all):
 Ratios are ours / peer in the same run. Renders are cached in
 ``bench-out/aeiflow-cache``.
 
-    python bench/aeiflow.py [--seeds 5] [--sections scenes,interp,...] [--threads 2]
+    python bench/aeiflow.py [--seeds 5] [--sections scenes,interp,...] [--threads 2] [--plot aeiflow.png]
+
+The plot (``--plot``): seconds per field against mean endpoint error, per scene (all pixels),
+and per method on Middlebury (mean over the four pairs), ours as stars.
 """
 
 from __future__ import annotations
@@ -39,6 +42,7 @@ import platform
 import sys
 import time
 
+import _plot  # bench/_plot.py (this script's folder is on sys.path)
 import numpy as np
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
@@ -335,7 +339,7 @@ def section_middlebury(args, peer_fns):
             ee = float(np.hypot(*(f - gt).transpose(2, 0, 1))[known].mean())
             methods.setdefault(pname, {})[seq] = (ee, dt)
     ref = methods.get("OpenCV DualTVL1")
-    rows = []
+    rows, points = [], []
     for m, per in methods.items():
         mee = np.mean([per[s][0] for s in seqs])
         mt = np.mean([per[s][1] for s in seqs])
@@ -343,8 +347,10 @@ def section_middlebury(args, peer_fns):
         if ref:
             ratio = f"{mee / np.mean([ref[s][0] for s in seqs]):.2f} / {mt / np.mean([ref[s][1] for s in seqs]):.2f}"
         rows.append([m, *(f"{per[s][0]:.3f}" for s in seqs), f"**{mee:.3f}**", f"{mt:.2f}", ratio])
+        points.append((m, mt, mee, "(ours" in m))
     table("Middlebury (two-frame mode): endpoint error over known pixels (px)", rows,
           ["method", *seqs, "mean", "s / pair", "MEE, time / OpenCV DualTVL1"])
+    return points
 
 
 def main() -> int:
@@ -355,7 +361,10 @@ def main() -> int:
     ap.add_argument("--threads", default="auto",
                     help="threads for ours and OpenCV (default auto: the cores less the load, as tv-aeiflow does)")
     ap.add_argument("--scenes", default="square,translate,windmill,fence", help="scenes of the scenes/interp sections")
+    ap.add_argument("--plot", metavar="FILE.png", default=None,
+                    help="also write the runtime-vs-error plot as PNG (needs matplotlib: the plot extra)")
     args = ap.parse_args()
+    _plot.check(args.plot)
     if args.threads == "auto":
         from tvtools.aeiflow.api import auto_threads
 
@@ -373,8 +382,13 @@ def main() -> int:
     peer_fns = peers()
     want = set(args.sections.split(","))
     t0 = time.perf_counter()
+    panels = []
     if "scenes" in want:
-        section_scenes(args, peer_fns)
+        rows = section_scenes(args, peer_fns)
+        panels.append(_plot.scatter_panel([(f"{name}: {method}", m[6], m[1], "(ours" in method, name)
+                                           for name, method, m in rows],
+                                          "seconds per field (lower is better)", "mean endpoint error, all pixels (px)",
+                                          f"synthetic scenes, {args.seeds} texture draws each"))
     if "camera" in want:
         section_camera(args)
     if "interp" in want:
@@ -384,7 +398,13 @@ def main() -> int:
     if "speed" in want:
         section_speed(args, peer_fns)
     if "middlebury" in want:
-        section_middlebury(args, peer_fns)
+        points = section_middlebury(args, peer_fns)
+        if points:
+            panels.append(_plot.scatter_panel(points, "seconds per pair (lower is better)",
+                                              "mean endpoint error over known pixels (px)",
+                                              "Middlebury, two-frame mode (mean of 4 pairs)"))
+    if args.plot and panels:
+        _plot.plot_panels(panels, args.plot, "tv-aeiflow beside the two-frame peers: runtime against error")
     print(f"\n(total {time.perf_counter() - t0:.0f} s, load now {os.getloadavg()[0]:.1f})")
     return 0
 

@@ -14,6 +14,7 @@ The first exposure of each scene is not timed (it builds the scene's tables and,
 time, compiles the Numba kernels: about 15 s, then cached).
 
     OPENBLAS_NUM_THREADS=1 python bench/capture.py [--scenes fan,star] [--frames 3] [--exposures 1.9ms,20ms]
+        [--plot capture.png]
 """
 
 from __future__ import annotations
@@ -24,6 +25,7 @@ import platform
 import time
 
 import numpy as np
+from _plot import add_plot_option, check, plot_runtime_vs_error
 
 
 def _timed(fn, t0s):
@@ -41,7 +43,10 @@ def main() -> None:
     ap.add_argument("--naive-samples", type=int, default=64)
     ap.add_argument("--no-romberg", action="store_true", help="skip the generic Romberg path (slow at 20 ms)")
     ap.add_argument("--no-naive", action="store_true", help="skip the naive peer")
+    add_plot_option(ap)
     a = ap.parse_args()
+    check(a.plot)
+    points = []  # (label, seconds per frame, error, ours, scene) for --plot
 
     from tvtools.scenes import get_scene, list_scenes, parse_duration
 
@@ -61,6 +66,7 @@ def main() -> None:
                 res, dt = _timed(lambda t0, s=scene, e=exp: s.exposure(t0, t0 + e, info=True), t0s)
                 ours = [r[0] for r in res]
                 infos = [r[1] for r in res]
+                points.append((f"{name} {exp * 1e3:g} ms", dt, max(i.error for i in infos), True, name))
                 line = (f"{name:13} {w:>4}x{h:<4} {exp * 1e3:6.1f}ms {1 / dt:8.1f} "
                         f"{np.mean([i.mean_samples for i in infos]):10.1f} {max(i.error for i in infos):9.1e}")
                 if a.no_romberg:
@@ -71,6 +77,8 @@ def main() -> None:
                         rres, dr = _timed(lambda t0, s=scene, e=exp: s.exposure(t0, t0 + e, info=True), t0s)
                     finally:
                         scene._fast = True
+                    points.append((f"{name} {exp * 1e3:g} ms romberg", dr, max(r[1].error for r in rres), False,
+                                   name))
                     line += (f" | {1 / dr:11.2f} {np.mean([r[1].mean_samples for r in rres]):10.1f} "
                              f"{dr / dt:8.1f}")
                 if a.no_naive:
@@ -85,7 +93,13 @@ def main() -> None:
                         errs.append(float(np.abs(naive - ref).max()))
                     dn = (time.perf_counter() - t) / a.frames
                     line += f" | {1 / dn:9.1f} {max(errs):9.1e} {dn / dt:8.1f}"
+                    points.append((f"{name} {exp * 1e3:g} ms naive", dn, max(errs), False, name))
                 print(line, flush=True)
+    if a.plot:
+        plot_runtime_vs_error(points, "seconds per frame (lower is better)", "exposure error (units of white)",
+                              a.plot, "Synthetic camera: ours (fast paths) beside the generic Romberg path "
+                              f"and a naive {a.naive_samples}-sample midpoint rule. Error: ours and Romberg "
+                              "estimated, naive against ours")
 
 
 if __name__ == "__main__":

@@ -24,7 +24,7 @@
    into the matrix) beside ``np.einsum`` of the inverse and a BLAS matmul,
    same run, same data; max |difference| reported.
 
-    python bench/codedsr.py [--quick] [--repeat 5]
+    python bench/codedsr.py [--quick] [--repeat 5] [--plot codedsr.png]
 """
 
 from __future__ import annotations
@@ -40,6 +40,7 @@ import sys
 import time
 
 import numpy as np
+from _plot import add_plot_option, bars_panel, check, plot_panels
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 GUITAR = ROOT.parent / "shared" / "data" / "highspeed_video" / "mit_vidmag" / "guitar.mp4"
@@ -225,7 +226,9 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--quick", action="store_true", help="fewer frames (a smoke run)")
     ap.add_argument("--repeat", type=int, default=5)
+    add_plot_option(ap)
     a = ap.parse_args()
+    check(a.plot)
     print(f"# bench/codedsr.py: {platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}, "
           f"numpy {np.__version__}; sigma = {SIGMA} on u")
 
@@ -253,6 +256,8 @@ def main():
         print(f"| {name} | {n} | {what} | {mse:.5f} | {p} | {ratio:.2f}x | {db(ratio):+.1f} |")
 
     print("\n## 2. Exhaustive N = 4 code search (F = 0.6944, -1.58 dB)\n")
+    mse_bars = [(f"{name.split()[0]} N={n}: {what}", mse, what.startswith("coded"), f"{name.split()[0]}, N = {n}")
+                for name, n, what, mse, *_ in rows]
     times, r = search_speed(a.repeat)
     base = times["ours (warm)"]
     print(f"ours: {r.visited} matrices visited for the {r.represents} with >= 2 ones per row (of 2^16)\n")
@@ -265,9 +270,19 @@ def main():
           f"{a.repeat})\n")
     print("| N | ours (Numba) | np.einsum of C^-1 | BLAS matmul | ours / einsum | ours / matmul | max diff |")
     print("| ---: | ---: | ---: | ---: | ---: | ---: | ---: |")
+    tp_bars = []
     for n, fps_, diff in throughput(a.repeat):
+        tp_bars += [(f"N={n} {k}", v, k == "ours", f"N = {n}") for k, v in fps_.items()]
         print(f"| {n} | {fps_['ours']:.0f} | {fps_['einsum']:.0f} | {fps_['matmul']:.0f} | "
               f"{fps_['ours'] / fps_['einsum']:.1f}x | {fps_['ours'] / fps_['matmul']:.1f}x | {diff:.1e} |")
+    if a.plot:
+        plot_panels([bars_panel(mse_bars, "reconstruction MSE against the high-speed truth (lower is better)",
+                                f"1. coded against box and point sampling, sigma = {SIGMA}", log=True),
+                     bars_panel([(k, v, k.startswith("ours")) for k, v in times.items()],
+                                "seconds (lower is better)", "2. exhaustive N = 4 code search", log=True),
+                     bars_panel(tp_bars, "output frames/s at 1000x1024 (higher is better)",
+                                "3. reconstruction throughput", log=True)],
+                    a.plot, "tv-codedsr: coded sampling (002) and its speed, ours beside the peers", columns=1)
 
 
 if __name__ == "__main__":

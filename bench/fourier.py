@@ -23,7 +23,11 @@ uint8 (2): a static texture, four regions flickering at the centres of bands
 2, 3, 5 and 7, a grating moving through the frame, and noise. The sim
 camera's static-mover for 4.
 
-    python bench/fourier.py [--frames 1000] [--big-frames 120] [--repeat 3] [--no-stability]
+Every timing table also gives each row's speed in units of a fixed in-memory
+reference loop (float32 multiply-add over 64 MiB, ten passes) timed in the
+same run, so that figures from runs on a loaded machine can be compared.
+
+    python bench/fourier.py [--frames 1000] [--big-frames 120] [--repeat 3] [--no-stability] [--plot FILE.png]
 """
 
 from __future__ import annotations
@@ -37,6 +41,8 @@ import time
 import numpy as np
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
+
+import _plot  # noqa: E402  (bench/_plot.py: this script's folder is on sys.path)
 
 from tvtools.fourier import SlidingDFT, edit, stft  # noqa: E402
 
@@ -102,18 +108,35 @@ def best_cpu(fn, repeat):
     return w, cpu, out
 
 
-def ours_memory(frames, tau=-1.0):
+def reference_loop(repeat=3):
+    """Seconds of a fixed in-memory workload (float32 ``y = 1.0001 x; y += x``
+    over 64 MiB, ten passes; best of ``repeat``): the yardstick of the
+    'per reference loop' columns."""
+    x = np.ones(1 << 24, np.float32)
+    y = np.empty_like(x)
+    runs = []
+    for _ in range(repeat):
+        t = time.perf_counter()
+        for _ in range(10):
+            np.multiply(x, 1.0001, out=y)
+            y += x
+        runs.append(time.perf_counter() - t)
+    return min(runs)
+
+
+def ours_memory(frames, tau=-1.0, precision="single"):
     """The in-memory API: one fresh result array for every window's coefficients."""
-    return stft(frames, W, HOP, BANDS, static_threshold=tau)
+    return stft(frames, W, HOP, BANDS, static_threshold=tau, precision=precision)
 
 
-def ours_streaming(frames, power=False, tau=-1.0, pix=None):
+def ours_streaming(frames, power=False, tau=-1.0, pix=None, precision="single", outputs=True):
     """As the command runs: frames copied a chunk at a time into the ring
     buffer, one output buffer reused; the outputs at samples ``pix`` (flat
-    indices) are kept for the error check."""
+    indices) are kept for the error check. ``outputs=False``: the state
+    update alone (no window is output)."""
     T = len(frames)
-    sd = SlidingDFT(frames.shape[1:], frames.dtype, window=W, bands=BANDS, static_threshold=tau)
-    ends = list(range(W - 1, T, HOP))
+    sd = SlidingDFT(frames.shape[1:], frames.dtype, window=W, bands=BANDS, static_threshold=tau, precision=precision)
+    ends = list(range(W - 1, T, HOP)) if outputs else []
     buf = np.empty((sd.capacity // HOP + 2, len(BANDS)) + frames.shape[1:], np.float32 if power else np.complex64)
     kept, i = [], 0
     while i < T:
@@ -157,24 +180,29 @@ def table(rows, header):
     print()
 
 
-def section_transform(T, H, Wd, dtype, repeat, peers_windows, label):
+def section_transform(T, H, Wd, dtype, repeat, peers_windows, label, t_ref):
     frames, _ = synthetic(T, H, Wd, dtype)
     ends = list(range(W - 1, T, HOP))
     rng = np.random.default_rng(1)
     pix = rng.choice(H * Wd, 64, replace=False)
-    ours_streaming(frames[: 2 * W])  # compile / load the kernels outside the timing
-    ours_streaming(frames[: 2 * W], power=True)
+    for precision in ("single", "double"):  # compile / load the kernels outside the timing
+        ours_streaming(frames[: 2 * W], precision=precision)
+        ours_streaming(frames[: 2 * W], power=True, precision=precision)
     exact = exact_subset(frames, ends, pix)
     rows = []
-    t, cpu, (_, kept) = best_cpu(lambda: ours_streaming(frames, pix=pix), repeat)
-    e = float(np.abs(np.concatenate(kept) - exact).max() / np.abs(exact).max())
-    rows.append(("ours, streaming (ring buffer, reused output): coefficients", T / t, T / cpu, e))
-    t, cpu, (_, kept) = best_cpu(lambda: ours_streaming(frames, power=True, pix=pix), repeat)
-    e = float(np.abs(np.concatenate(kept) - np.abs(exact) ** 2).max() / (np.abs(exact) ** 2).max())
-    rows.append(("ours, streaming: band power only (what power/maxfreq use)", T / t, T / cpu, e))
+    for precision in ("single", "double"):
+        t, cpu, (_, kept) = best_cpu(lambda p=precision: ours_streaming(frames, pix=pix, precision=p), repeat)
+        e = float(np.abs(np.concatenate(kept) - exact).max() / np.abs(exact).max())
+        rows.append((f"ours, streaming, {precision}: coefficients (complex64)", T / t, T / cpu, e))
+        t, cpu, (_, kept) = best_cpu(lambda p=precision: ours_streaming(frames, power=True, pix=pix, precision=p),
+                                     repeat)
+        e = float(np.abs(np.concatenate(kept) - np.abs(exact) ** 2).max() / (np.abs(exact) ** 2).max())
+        rows.append((f"ours, streaming, {precision}: band power only (power, maxfreq)", T / t, T / cpu, e))
+        t, cpu, _ = best_cpu(lambda p=precision: ours_streaming(frames, precision=p, outputs=False), repeat)
+        rows.append((f"ours, streaming, {precision}: state update only (no outputs)", T / t, T / cpu, float("nan")))
     if T * H * Wd * 8 * 9 / HOP <= 1.2e9:
         t, cpu, spec = best_cpu(lambda: ours_memory(frames), max(1, repeat - 1))
-        rows.append(("ours, in memory (stft: one fresh array of every output)", T / t, T / cpu,
+        rows.append(("ours, in memory (stft, single: one fresh array of every output)", T / t, T / cpu,
                      rel_error(spec.coefficients, np.arange(len(ends)), exact, pix)))
         del spec
     nw = min(peers_windows, len(ends))
@@ -185,11 +213,14 @@ def section_transform(T, H, Wd, dtype, repeat, peers_windows, label):
     ref = rows[0][1]
     print(f"### {label}: {Wd}x{H} {np.dtype(dtype).name}, {T} frames at {FS:g} Hz, W={W}, bands 0-8, "
           f"hop {HOP} ({FS / HOP:g} Hz out)\n")
-    table([(n, f"{fps:,.0f}", f"{fps / FS:.2f}x", f"{fps / ref:.3f}", f"{cfps:,.0f}", f"{e:.1e}")
+    table([(n, f"{fps:,.0f}", f"{fps / FS:.2f}x", f"{fps / ref:.3f}", f"{cfps:,.0f}", f"{fps * t_ref:,.0f}",
+            "-" if e != e else f"{e:.1e}")
            for n, fps, cfps, e in rows],
-          ["method", "input frames/s", "x real time", "speed vs ours", "frames per CPU-second", "max rel. error"])
+          ["method", "input frames/s", "x real time", "speed vs ours", "frames per CPU-second",
+           "frames per reference loop", "max rel. error"])
     print("Error: the largest deviation from a long-double DFT of the same windows at 64 random pixels, relative "
-          "to the largest coefficient (power: to the largest power).\n")
+          "to the largest coefficient (power: to the largest power). 'frames per reference loop': input frames "
+          f"processed in the time of the fixed reference loop ({1000 * t_ref:.0f} ms in this run).\n")
     return rows
 
 
@@ -284,7 +315,7 @@ def section_stability(N=1_000_000):
         err = np.abs(got - exact).max(axis=1) / scale
         rows.append((label, *[f"{e:.1e}" for e in err]))
     # ours: float64 + exact re-anchoring every 65536 frames, through the real kernel (bin 3 only)
-    sd = SlidingDFT((1, 16), np.float32, window=W, bands=[3], static_threshold=-1.0, chunk=4096)
+    sd = SlidingDFT((1, 16), np.float32, window=W, bands=[3], static_threshold=-1.0, chunk=4096, precision="double")
     errs, pos = [], 0
     for c in cps:
         while pos <= c:
@@ -293,10 +324,35 @@ def section_stability(N=1_000_000):
             pos += k
             sd.process([])
         errs.append(np.abs(sd.state_coefficients().reshape(16) - exact[len(errs)]).max() / scale)
-    rows.append(("ours: float64 absolute-phase + exact re-anchoring every 65536", *[f"{e:.1e}" for e in errs]))
+    rows.append(("ours, double: float64 absolute-phase + exact re-anchoring every 65536",
+                 *[f"{e:.1e}" for e in errs]))
+    # ours, single: float32 state, groups of 8 frames, exact re-anchoring every 256 frames, through the real kernel
+    sd = SlidingDFT((1, 16), np.float32, window=W, bands=[3], static_threshold=-1.0, chunk=4096, precision="single")
+    errs, pos = [], 0
+    for c in cps:
+        while pos <= c:
+            k = min(4096, c + 1 - pos)
+            sd.push(x[pos : pos + k].reshape(k, 1, 16))
+            pos += k
+            sd.process([])
+        errs.append(np.abs(sd.state_coefficients().reshape(16) - exact[len(errs)]).max() / scale)
+    rows.append(("ours, single (default): float32, groups of 8, exact re-anchoring every 256",
+                 *[f"{e:.1e}" for e in errs]))
     print(f"### Stability: bin 3 of W = {W}, 16 pixels of uniform [0, 1) noise, error relative to the "
           "largest coefficient\n")
     table(rows, ["recurrence", "after 10^4", "after 10^5", "after 10^6"])
+
+
+def plot(path, tables, goals):
+    """Input frames/s of every row of the transform tables as bars, one panel per frame size, the goal
+    dashed (bench/_plot.py; the errors are in the tables)."""
+    import _plot  # bench/_plot.py (this script's folder is on sys.path)
+
+    panels = []
+    for name, rows in tables.items():
+        panels.append(_plot.bars_panel([(n, fps, n.startswith("ours")) for n, fps, _, _ in rows],
+                                       "input frames/s (higher is better)", name, log=True, goal=goals.get(name)))
+    _plot.plot_panels(panels, path, "tv-fourier: sliding temporal DFT, W = 32, bands 0-8, hop 10")
 
 
 def main() -> int:
@@ -306,18 +362,27 @@ def main() -> int:
     ap.add_argument("--repeat", type=int, default=3, help="runs of each timing (the best is kept)")
     ap.add_argument("--no-stability", action="store_true", help="skip the 10^6-frame stability table")
     ap.add_argument("--quick", action="store_true", help="small sizes (a smoke test)")
+    _plot.add_plot_option(ap)
     a = ap.parse_args()
+    _plot.check(a.plot)
     import numba
 
     print(f"machine: {platform.machine()}, {os.cpu_count()} cores, {platform.python_version()}, numpy "
           f"{np.__version__}, numba {numba.__version__} ({numba.get_num_threads()} threads); "
           f"load average {os.getloadavg()[0]:.1f}\n")
+    t_ref = reference_loop()
+    print(f"reference loop (float32 multiply-add over 64 MiB, 10 passes): {1000 * t_ref:.0f} ms\n")
     if a.quick:
-        section_transform(200, 48, 64, np.uint16, 1, 5, "Paper configuration (quick: 64x48)")
+        rows = section_transform(200, 48, 64, np.uint16, 1, 5, "Paper configuration (quick: 64x48)", t_ref)
         section_bandpass(200, 24, 32, 1)
+        if a.plot:
+            plot(a.plot, {"quick 64x48": rows}, {})
         return 0
-    section_transform(a.frames, 240, 256, np.uint16, a.repeat, 30, "Paper configuration")
-    section_transform(a.big_frames, 1000, 1024, np.uint8, max(1, a.repeat - 1), 3, "1 MPixel")
+    paper = section_transform(a.frames, 240, 256, np.uint16, a.repeat, 30, "Paper configuration", t_ref)
+    big = section_transform(a.big_frames, 1000, 1024, np.uint8, max(1, a.repeat - 1), 3, "1 MPixel", t_ref)
+    if a.plot:
+        plot(a.plot, {"240x256 uint16": paper, "1000x1024 uint8": big},
+             {"240x256 uint16": 20_000.0, "1000x1024 uint8": 2 * FS})
     section_bandpass(600, 120, 128, a.repeat)
     section_static(a.repeat)
     if not a.no_stability:

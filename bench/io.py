@@ -12,7 +12,7 @@ column is ours over the raw copy with the same (enlarged) pipe. Goal:
 (interpreter start-up included), is the figure that stays meaningful when
 other jobs share the cores and the wall-clock rates drift.
 
-    python bench/io.py [--frames 2000] [--repeat 3]
+    python bench/io.py [--frames 2000] [--repeat 3] [--plot io.png]
 """
 
 from __future__ import annotations
@@ -24,6 +24,8 @@ import statistics
 import subprocess
 import sys
 import time
+
+from _plot import add_plot_option, bars_panel, check, plot_panels
 
 W = H = 1024
 
@@ -125,16 +127,19 @@ def main() -> None:
     ap.add_argument("--frames", type=int, default=2000)
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--reuse", action="store_true", help=argparse.SUPPRESS)
+    add_plot_option(ap)
     a = ap.parse_args()
     if a.role == "write":
         return role_write(a.fmt, a.dtype, a.frames, a.pipe)
     if a.role == "read":
         return role_read(a.fmt, a.dtype, a.pipe, a.reuse)
+    check(a.plot)
 
     print(f"# bench/io.py: {W}x{H} frames, {a.frames} per run, median of {a.repeat}; "
           f"{platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}")
     print(f"{'dtype':7} {'path':26} {'frames/s':>9} {'MB/s':>8} {'vs raw (1 MiB pipe)':>20} {'CPU ms/frame':>13}")
     results = {}
+    bars_fps, bars_cpu = [], []
     for dtype in ("uint8", "uint16"):
         fsize = W * H * (1 if dtype == "uint8" else 2)
         rows = [("raw", "small", "raw copy, 64 KiB pipe"), ("raw", "big", "raw copy, 1 MiB pipe"),
@@ -153,6 +158,13 @@ def main() -> None:
             ratio = f"{100 * fps / base:.0f} %" if base and not fmt.startswith("raw") else ""
             print(f"{dtype:7} {label:26} {fps:9.0f} {fps * fsize / 1e6:8.0f} {ratio:>20} "
                   f"{1e3 * statistics.median(cpus):13.3f}", flush=True)
+            ours = not fmt.startswith("raw")
+            bars_fps.append((f"{dtype} {label}", fps * fsize / 1e6, ours, dtype))
+            bars_cpu.append((f"{dtype} {label}", 1e3 * statistics.median(cpus), ours, dtype))
+    if a.plot:
+        plot_panels([bars_panel(bars_fps, "MB/s through the pipe (higher is better)", "throughput"),
+                     bars_panel(bars_cpu, "CPU ms per frame, writer + reader (lower is better)", "CPU cost")],
+                    a.plot, f"Frame formats through a pipe, {W}x{H} frames: ours (tvf, y4m) beside a raw copy")
 
 
 if __name__ == "__main__":

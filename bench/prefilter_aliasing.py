@@ -28,7 +28,10 @@ Finally the paper's claim is checked: for each display, its L2-optimal
 pre-filter (``optimal`` with that ``--display``) gives the lowest
 reconstruction error among all kernels.
 
-    python bench/prefilter_aliasing.py [--quick]
+    python bench/prefilter_aliasing.py [--quick] [--plot prefilter_aliasing.png]
+
+The plot: per scene, each kernel's aliased energy against its reconstruction error on a box
+(zero-order hold) display; the shutters a camera offers (point, halfbox, fullbox) are the peers.
 """
 
 from __future__ import annotations
@@ -40,6 +43,9 @@ import platform
 import time
 
 import numpy as np
+from _plot import add_plot_option, check, plot_panels, scatter_panel
+
+from tvtools.prefilter.wagonwheel import fan_directions
 
 STEPS = 32  # fine samples per output period
 OPT = "optimal:tol=1e-4|"  # duals truncated where |b_l| < 1e-4 b_0 (the cubic's still spans +-15 periods)
@@ -112,56 +118,13 @@ def highpass(s: np.ndarray, t: np.ndarray, f_cut: float) -> np.ndarray:
     return np.fft.irfft(S, n=len(t), axis=0).astype(np.float32)
 
 
-def angular_profiles(c: np.ndarray, n_angles=360):
-    from scipy.ndimage import map_coordinates
-
-    H, W = c.shape[1:]
-    R = 0.45 * min(W, H)
-    radii = np.linspace(0.35 * R, 0.9 * R, 12)
-    th = np.deg2rad(np.arange(n_angles))
-    xs = W / 2 + radii[:, None] * np.cos(th)[None, :] - 0.5
-    ys = H / 2 + radii[:, None] * np.sin(th)[None, :] - 0.5
-    prof = np.stack([map_coordinates(f, [ys.ravel(), xs.ravel()], order=1).reshape(radii.size, n_angles).mean(0)
-                     for f in c])
-    return prof - prof.mean(axis=1, keepdims=True)
-
-
-def fan_directions(c, taus, scene):
-    """Per output-frame step: '+', '-' or '.', and the count of backwards steps while the fan turns.
-
-    The static wall behind the blades is removed by subtracting the profiles'
-    mean over the clip (the turning blades average out); a step whose blade
-    contrast is below a quarter of the fan's at rest counts as blurred."""
-    prof = angular_profiles(c)
-    prof = prof - prof.mean(axis=0, keepdims=True)
-    ref = prof[0].std()  # the fan at rest
-    true = np.rad2deg(np.diff(scene.profile.angle(taus)))
-    chars = []
-    back = 0
-    for k in range(len(prof) - 1):
-        a, b = prof[k], prof[k + 1]
-        if min(a.std(), b.std()) < 0.25 * ref:
-            chars.append(".")
-            continue
-        xc = np.fft.irfft(np.fft.rfft(b) * np.conj(np.fft.rfft(a)), n=a.size)
-        lags = np.arange(a.size)
-        ok = (lags <= 60) | (lags > 300)
-        lag = int(lags[ok][np.argmax(xc[ok])])
-        shift = lag if lag <= 180 else lag - 360
-        if abs(true[k]) < 0.5 or shift == 0:
-            chars.append("0" if abs(true[k]) < 0.5 else "=")
-            continue
-        # positive angle turns clockwise on screen with y down; our angles grow the same way
-        forward = np.sign(shift) == np.sign(true[k])
-        chars.append("+" if forward else "-")
-        back += not forward
-    return "".join(chars), back
-
-
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--quick", action="store_true", help="smaller frames, shorter clips")
+    add_plot_option(ap)
     a, _ = ap.parse_known_args()
+    check(a.plot)
+    panels = []
     from tvtools.prefilter import parse_display
 
     sz = (48, 45) if a.quick else (80, 75)
@@ -186,6 +149,7 @@ def main() -> None:
         head = f"{'kernel':40} {'aliasing':>9} " + " ".join(f"{'err ' + d.split(':')[0][:9]:>14}" for d in DISPLAYS)
         print(head)
         errs = {}
+        points = []
         for spec in KERNELS:
             c, taus = run_kernel(spec, t, s, rate)
             c_hp, _ = run_kernel(spec, t, s_hp, rate)
@@ -195,12 +159,17 @@ def main() -> None:
             row = {d: reconstruction_error(c, taus, r, t, s, T, keep) for d, r in displays.items()}
             errs[spec] = row
             label = spec.replace("|", " for ")
+            points.append((label.replace(OPT.rstrip("|") + " for ", "optimal for "), max(alias, 1e-12), row["box"],
+                           spec not in ("point", "halfbox", "fullbox")))
             print(f"{label:40} {10 * math.log10(max(alias, 1e-12)):7.1f}dB "
                   + " ".join(f"{row[d]:14.5f}" for d in DISPLAYS))
             if name == "fan":
                 chars, back = fan_directions(c, taus, scene)
                 pad = int(round((taus[0] - t[0]) * rate))  # align the strings on output time
                 fan_rows[label] = (" " * pad + chars, back)
+        panels.append(scatter_panel(points, "aliased energy / AC energy (lower is better)",
+                                    "RMS error, box display (units of white)",
+                                    f"{name}: {rate:g} frames/s, {size[0]}x{size[1]}"))
         for d in DISPLAYS:
             best = min(errs, key=lambda k: errs[k][d])
             opt = OPTIMAL_FOR[d]
@@ -214,6 +183,10 @@ def main() -> None:
     for name, d, _opt, best, e_opt, e_best, holds in claims:
         verdict = "holds" if holds else f"fails: {best.replace('|', ' for ')} is lower ({e_best:.5f})"
         print(f"{name:8} display {d:18} optimal {e_opt:.5f}  {verdict}")
+    if a.plot:
+        plot_panels(panels, a.plot, "Temporal pre-filters (000): aliasing against reconstruction error; "
+                    "stars: tv-prefilter's kernels, circles: a camera's shutters (point, halfbox, fullbox)",
+                    columns=3)
 
 
 if __name__ == "__main__":

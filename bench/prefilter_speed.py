@@ -27,7 +27,7 @@ stdout; Numba cache warm and cold), the static-tile skip on the
 ``static-mover`` scene (sim camera, 512x480, rendered once), and the check
 against ffmpeg tmix on a testsrc2 stream at an integer ratio.
 
-    python bench/prefilter_speed.py [--frames 1500] [--ffmpeg-frames 300] [--quick]
+    python bench/prefilter_speed.py [--frames 1500] [--ffmpeg-frames 300] [--quick] [--plot prefilter_speed.png]
 """
 
 from __future__ import annotations
@@ -42,6 +42,7 @@ import tempfile
 import time
 
 import numpy as np
+from _plot import add_plot_option, bars_panel, check, plot_panels, scatter_panel
 
 ME = os.path.abspath(__file__)
 FPS, RATE = 500.0, 60.0
@@ -287,6 +288,7 @@ def main() -> None:
     ap.add_argument("--frames", type=int, default=1500, help="input frames per end-to-end run (1 MPixel)")
     ap.add_argument("--ffmpeg-frames", type=int, default=300, help="input frames for the (slow) ffmpeg run")
     ap.add_argument("--quick", action="store_true", help="fewer frames, no cold-cache run")
+    add_plot_option(ap)
     a = ap.parse_args()
     w, h = (int(v) for v in a.size.split("x"))
     if a.role == "write":
@@ -294,6 +296,8 @@ def main() -> None:
     if a.role == "read":
         return role_read_raw(w, h)
 
+    check(a.plot)
+    speed_bars, static_points = [], []
     os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")  # as tv-prefilter itself sets it (see its cli.py)
     n = 400 if a.quick else a.frames
     nf = 100 if a.quick else a.ffmpeg_frames
@@ -317,6 +321,7 @@ def main() -> None:
                 ("Prefilter.push, frames already in the ring", api_zero)]
         for name, v in rows:
             print(f"{size:10} {name:44} {v:10.0f} {100 * v / pipe:7.0f}% {v / ffr:9.1f}x")
+            speed_bars.append((f"{size} {name}", v, "prefilter" in name.lower(), size))
         sys.stdout.flush()
 
     print("\n# time to the first output frame (process start -> first frame on stdout; 34 input frames needed)")
@@ -340,6 +345,7 @@ def main() -> None:
             base, base_cpu, ref_out, _ = bench_static(header, frames, kernel, None)
             print(f"{kernel:18} {noise:6.3f} {'off':>10} {base:10.0f} {base_cpu:13.3f} {1.0:12.2f}x {0.0:6.1f}% "
                   f"{0.0:10.2f} {'-':>7}")
+            static_points.append((f"{kernel}, noise {noise:g}, off", base_cpu, 0.0, False, kernel))
             tol = 0.0 if noise == 0 else "auto"
             fps, cpu, out, pf = bench_static(header, frames, kernel, tol)
             err = float(np.abs(out - ref_out).max())
@@ -347,9 +353,18 @@ def main() -> None:
             label = f"auto={pf.static_tol:.2f}" if tol == "auto" else str(tol)
             print(f"{kernel:18} {noise:6.3f} {label:>10} {fps:10.0f} {cpu:13.3f} {base_cpu / cpu:12.2f}x "
                   f"{100 * pf.stats.static_fraction:6.1f}% {err:10.2f} {bound:7.2f}")
+            static_points.append((f"{kernel}, noise {noise:g}, {label}", cpu, err, True, kernel))
     mx, mean = ffmpeg_agreement()
     print(f"\n# vs ffmpeg tmix=frames=8 + every 8th frame (testsrc2 320x240 gray, 480 -> 60, fullbox): "
           f"max |diff| {mx} codes, mean {mean:.4f}")
+    if a.plot:
+        plot_panels([bars_panel(speed_bars, "input frames/s, 500 -> 60 Hz, mitchell (higher is better)",
+                                "throughput: tv-prefilter beside the raw pipe and ffmpeg tmix+fps", log=True),
+                     scatter_panel(static_points, "CPU ms per input frame (lower is better)",
+                                   "max |error| against static tiles off (codes)",
+                                   "static-tile skipping on static-mover (off: error 0, drawn at 0)",
+                                   logx=False, logy=False)],
+                    a.plot, "tv-prefilter speed (ours: filled / stars)")
 
 
 if __name__ == "__main__":

@@ -78,7 +78,8 @@ def test_tapers_are_scipys_periodic_windows():
             np.testing.assert_allclose(taper_dft(name, W, range(W // 2 + 1)), np.fft.rfft(want), atol=1e-12)
 
 
-def test_kernel_matches_its_numpy_twin_and_serial_matches_parallel():
+@pytest.mark.parametrize("precision,state_tol", [("single", 1e-6), ("double", 1e-12)])
+def test_kernel_matches_its_numpy_twin_and_serial_matches_parallel(precision, state_tol):
     from tvtools.fourier import _kernels
 
     rng = np.random.default_rng(7)
@@ -90,7 +91,9 @@ def test_kernel_matches_its_numpy_twin_and_serial_matches_parallel():
     for taper in ("rect", "hann"):
         results = []
         for fn in (_kernels.sdft_chunk, _kernels.sdft_chunk_serial, ref.sdft_chunk):
-            sd = SlidingDFT(x.shape[1:], x.dtype, window=W, bands="0-8", taper=taper, tile=(8, 8), _ring=ring)
+            sd = SlidingDFT(x.shape[1:], x.dtype, window=W, bands="0-8", taper=taper, tile=(8, 8), _ring=ring,
+                            precision=precision)
+            assert sd.re.dtype == (np.float32 if precision == "single" else np.float64)
             p = sd.plan
             ends = np.arange(W - 1, T, 3, dtype=np.int64)
             out = np.zeros((len(ends), len(sd.bands), sd.npix), np.complex64)
@@ -105,10 +108,10 @@ def test_kernel_matches_its_numpy_twin_and_serial_matches_parallel():
         finite = np.isfinite(c)
         np.testing.assert_array_equal(np.isfinite(a), finite)
         assert rel_err(a[finite], c[finite]) < 1e-6 and rel_err(b[finite], c[finite]) < 1e-6
-        # the state of the slid tiles is the exact absolute-phase window sum
+        # the state of the slid tiles is the exact absolute-phase window sum (to the state's precision)
         slid = np.repeat(mc.reshape(2, 3) == 0, 8, axis=0)[:12]
         slid = np.repeat(slid, 8, axis=1)[:, :20].ravel()
-        assert rel_err(ra[:, slid] + 1j * ia[:, slid], rc[:, slid] + 1j * ic[:, slid]) < 1e-12
+        assert rel_err(ra[:, slid] + 1j * ia[:, slid], rc[:, slid] + 1j * ic[:, slid]) < state_tol
 
 
 def test_power_output_is_the_coefficients_magnitude_squared():
@@ -131,7 +134,7 @@ def test_power_output_is_the_coefficients_magnitude_squared():
         ends = np.arange(31, 150, 7, dtype=np.int64)
         out = np.zeros((len(ends), 5, sd.npix), np.float32)
         fn(ring, 0, 150, 32, q.bins, q.realbin, sd._ctab, sd._stab, q.idx, q.conj, q.weight, q.plain, ends, sd.re,
-           sd.im, sd.stale, 0.0, False, 2, 256, sd.row_len, 1280.0, out, np.zeros(sd.ntiles, np.int8))
+           sd.im, sd.stale, 0.0, False, *sd.tile, sd.row_len, 1280.0, out, np.zeros(sd.ntiles, np.int8))
         res.append(out)
     np.testing.assert_allclose(res[0], res[1], rtol=2e-6, atol=1e-6 * res[1].max())
 
@@ -203,15 +206,20 @@ def test_off_bin_sinusoid_goes_to_the_nearest_band():
 
 def test_constant_saturated_and_impulse_input():
     W = 32
-    # constant (and saturated: the white level everywhere): DC = W c exactly, every AC band exactly 0, no NaN
+    # constant (and saturated: the white level everywhere): DC = W c, every AC band 0 (to the rounding of the
+    # state's twiddle table: float32 ~ 6e-8, float64 ~ 1e-16, relative to W c), no NaN
     for c, dt in ((0.37, np.float32), (65535, np.uint16), (255, np.uint8)):
         x = np.full((120, 16, 40), c, dt)
-        for thr in (0.0, -1.0):  # skipped as static, and slid
-            sp = stft(x, W, hop=5, bands="0-16", static_threshold=thr, chunk=32)
+        for thr, precision, tol in ((0.0, "single", 0.0), (-1.0, "single", 2e-7), (-1.0, "double", 1e-9)):
+            # skipped as static (exact), and slid
+            sp = stft(x, W, hop=5, bands="0-16", static_threshold=thr, chunk=32, precision=precision)
             assert np.isfinite(sp.coefficients).all()
             np.testing.assert_allclose(sp.coefficients[:, 0].real, W * float(np.asarray(c, np.float32)), rtol=1e-6)
-            assert np.abs(sp.coefficients[:, 1:]).max() <= 1e-9 * W * float(c)
-            if thr == 0:  # after the first chunk (which sees the zeros before the stream) skipped: exactly 0
+            late = sp.first_frame >= 32  # the first chunk sees the zeros before the stream: slid there
+            ac = np.abs(sp.coefficients[:, 1:])
+            assert ac.max() <= max(tol, 2e-7) * W * float(c)
+            assert ac[late].max() <= tol * W * float(c)
+            if thr == 0:  # after the first chunk skipped: exactly 0
                 assert sp.stats["static"] > 0
     # a clipped (saturated) sinusoid: numpy's DFT of the clipped samples
     t = np.arange(200)

@@ -9,11 +9,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from tvtools.fourier import RESYNC, SlidingDFT
+from tvtools.fourier import RESYNC_BY_PRECISION, SlidingDFT
 from tvtools.fourier import reference as ref
 
 W = 32
 U64 = 2.0**-53
+U32 = 2.0**-24
 
 
 def exact_window(frames: np.ndarray) -> np.ndarray:
@@ -27,13 +28,14 @@ def exact_window(frames: np.ndarray) -> np.ndarray:
     return re.astype(np.float64) + 1j * im.astype(np.float64)
 
 
-def run_stream(n_frames: int, checkpoints, npix=16, seed=0, block=4096):
+def run_stream(n_frames: int, checkpoints, npix=16, seed=0, block=4096, precision="double"):
     """Stream ``n_frames`` of uniform [0, 1) float32 noise through the sliding
     DFT (all 17 bins, no skipping) and return, at each checkpoint frame, the
     relative error (max over bins and pixels, over the largest exact
-    coefficient) of the float64 state and of the complex64 output."""
+    coefficient) of the sliding state and of the complex64 output."""
     rng = np.random.default_rng(seed)
-    sd = SlidingDFT((1, npix), np.float32, window=W, bands=f"0-{W // 2}", static_threshold=-1, chunk=block)
+    sd = SlidingDFT((1, npix), np.float32, window=W, bands=f"0-{W // 2}", static_threshold=-1, chunk=block,
+                    precision=precision)
     cps = sorted(checkpoints)
     errs64, errs32 = [], []
     t = 0
@@ -55,35 +57,55 @@ def run_stream(n_frames: int, checkpoints, npix=16, seed=0, block=4096):
     return np.array(errs64), np.array(errs32)
 
 
-def check_stream(n_frames: int):
-    early = [10_000]
-    late = [n_frames - 1 - j * 4099 for j in range(4)][::-1]  # the final windows, at 4 phases of the re-anchoring
-    cycle_ends = [k * RESYNC - 1 for k in range(1, n_frames // RESYNC + 1)][-3:]
+def stated_bound(precision: str, n_since_anchor: int, groups: int) -> float:
+    """The worst-case error bound of docs/FOURIER.md ("Bound"), absolute, for
+    samples in [0, xmax = 1) and a window of W: float64 state, or float32
+    state with ``groups`` state roundings over the ``n_since_anchor`` frames
+    since the last anchoring."""
+    if precision == "double":
+        return ((n_since_anchor + 4096) * (W + 2) + W * W + 4 * W) * U64
+    # state roundings (|Y| <= W xmax each), the differences' tree sums (gamma_5, |d| <= 2 xmax), the anchoring
+    # (the same update over W frames), the twiddle table's rounding, the output's rotation
+    return (groups * W + 5 * 2 * n_since_anchor + (W // 8 * W + 5 * W) + W + 3 * W) * U32
+
+
+def check_stream(n_frames: int, precision: str):
+    R = RESYNC_BY_PRECISION[precision]
+    # windows after 10^4 frames and the final windows, each at 4 phases of the re-anchoring cycle (4163 = 67 mod 256)
+    early = [10_000 + j * 4163 for j in range(4)]
+    late = [n_frames - 1 - j * 4163 for j in range(4)][::-1]
+    cycle_ends = [k * R - 1 for k in range(1, n_frames // R + 1)][-3:]
     cps = sorted(set(early + cycle_ends + late))
-    e64, e32 = run_stream(n_frames, cps)
-    e64 = dict(zip(cps, e64, strict=True))
+    e_state, e32 = run_stream(n_frames, cps, precision=precision)
+    e_state = dict(zip(cps, e_state, strict=True))
     e32 = dict(zip(cps, e32, strict=True))
-    # float32 output precision: <= 1e-6 everywhere (it is float32 rounding, ~6e-8)
+    # float32 output precision: <= 1e-6 everywhere
     assert max(e32.values()) <= 1e-6, e32
-    # the stated bound (docs/FOURIER.md), independent of the stream's length: an absolute error of at most
-    # ((R + chunk)(W + 2) + W^2 + 4W) u xmax, xmax = 1 here, over the scale (the largest exact coefficient)
-    bound = ((RESYNC + 4096) * (W + 2) + W * W + 4 * W) * U64 * 1.0 / (W * 0.5 * 0.9)
-    assert max(e64.values()) <= bound, (max(e64.values()), bound)
-    # no growth: the final windows are no worse than a window at 10^4 frames by more than the re-anchoring
+    # the stated bound (docs/FOURIER.md), independent of the stream's length, over the scale (the largest exact
+    # coefficient, >= 0.9 W / 2 for uniform [0, 1) noise). Every checkpoint is a group end: at most R (single:
+    # one group per frame at worst) frames and groups since the anchoring
+    bound = stated_bound(precision, R, R) / (W * 0.5 * 0.9)
+    assert max(e_state.values()) <= bound, (max(e_state.values()), bound)
+    # no growth: the final windows are no worse than the windows after 10^4 frames by more than the re-anchoring
     # cycle allows (sqrt(R / 10^4) = 2.6 for a random walk; unbounded growth would be sqrt(n / 10^4) >= 10)
-    assert max(e64[c] for c in late) <= 4 * e64[10_000], e64
-    return e64, e32
+    assert max(e_state[c] for c in late) <= 4 * max(e_state[c] for c in early), e_state
+    return e_state, e32
 
 
-def test_million_frames_final_window_matches_an_exact_dft():
-    e64, e32 = check_stream(1_000_000)
-    assert max(e64.values()) < 1e-13  # measured ~2e-15; the bound above is ~3e-11
+@pytest.mark.parametrize("precision", ["single", "double"])
+def test_million_frames_final_window_matches_an_exact_dft(precision):
+    e_state, e32 = check_stream(1_000_000, precision)
+    if precision == "double":
+        assert max(e_state.values()) < 1e-13  # measured ~2e-15; the bound above is ~3e-11
+    else:
+        assert max(e_state.values()) < 1e-6  # measured ~3e-7 (float noise: its differences round); bound ~2e-5
 
 
 @pytest.mark.stress
-def test_ten_million_frames_final_window_matches_an_exact_dft():
-    e64, e32 = check_stream(10_000_000)
-    assert max(e64.values()) < 1e-13
+@pytest.mark.parametrize("precision", ["single", "double"])
+def test_ten_million_frames_final_window_matches_an_exact_dft(precision):
+    e_state, e32 = check_stream(10_000_000, precision)
+    assert max(e_state.values()) < (1e-13 if precision == "double" else 1e-6)
 
 
 def test_the_trend_check_catches_a_drifting_recurrence():

@@ -23,9 +23,10 @@ stream's black level. Band ``k`` is centred on ``k * fps / W`` Hz, ``k`` in
 ``0 .. W // 2``. Axes: (output, band, row, column[, channel]); intensities
 linear; times in seconds.
 
-The coefficients come from an absolute-phase sliding DFT in float64 with
-exact re-anchoring every ``resync`` frames, so the error does not grow with
-the stream's length (bound and measurements in ``docs/FOURIER.md``). Only
+The coefficients come from an absolute-phase sliding DFT (float32 state by
+default, ``precision="double"`` for float64) with exact re-anchoring every
+``resync`` frames (256, or 65,536 in float64), so the error does not grow
+with the stream's length (bounds and measurements in ``docs/FOURIER.md``). Only
 the requested bands are computed (plus the neighbours a taper mixes in),
 and tiles whose samples do not move beyond ``static_threshold`` are not
 slid at all.
@@ -52,20 +53,28 @@ TAPERS: dict[str, tuple[float, ...]] = {
     "blackmanharris": (0.35875, 0.48829, 0.14128, 0.01168),
 }
 
-#: Default frames between exact re-anchorings of the sliding state.
-RESYNC = 1 << 16
+#: Arithmetic of the sliding state: ``single`` (float32, the default: twice the SIMD width) or ``double``.
+PRECISIONS = ("single", "double")
+#: Default frames between exact re-anchorings of the sliding state, per precision: the error of the state
+#: is a function of at most this many frames of history, whatever the stream's length.
+RESYNC_BY_PRECISION = {"single": 256, "double": 1 << 16}
+#: The float64 state's period (kept under its old name).
+RESYNC = RESYNC_BY_PRECISION["double"]
 #: Default tile (rows x samples per row): the unit of static detection and of
 #: the kernel's work; whole 256-sample row runs keep its memory traffic contiguous.
-TILE = (2, 256)
+TILE = (4, 256)
 #: Below this many samples x frames per kernel call, run on one thread (a
 #: parallel launch costs milliseconds on a busy machine).
 PARALLEL_SAMPLES = 1 << 21
-#: Ring-buffer budget of the streaming transform (bytes of frames per chunk).
-CHUNK_BYTES = 48 << 20
+#: Ring-buffer budget of the streaming transform (bytes of frames per chunk): small, so that the outputs of
+#: one chunk (K complex64 per sample and output) stay in the cache until their consumer reads them.
+CHUNK_BYTES = 8 << 20
 
 __all__ = [
     "CHUNK_BYTES",
+    "PRECISIONS",
     "RESYNC",
+    "RESYNC_BY_PRECISION",
     "TAPERS",
     "TILE",
     "BandPlan",
@@ -292,7 +301,7 @@ class SlidingDFT:
     :meth:`push`); :meth:`process` advances the transform over every
     committed frame and returns the coefficients of the windows ending at the
     given frames. Memory: the ring (``window + chunk`` frames) and the state
-    (two float64 per computed bin and sample).
+    (two float32, or float64, per computed bin and sample).
 
     Parameters
     ----------
@@ -318,20 +327,26 @@ class SlidingDFT:
         that do not change at all (exact); negative: never skip.
     tile : (rows, samples)
         Tile size: the unit of the kernel's work and of static detection.
-    resync : int
+    precision : ``"single"`` or ``"double"``
+        The sliding arithmetic and state: float32 (default; twice the SIMD
+        width, re-anchored every 256 frames) or float64 (re-anchored every
+        65,536). Error bounds in ``docs/FOURIER.md``.
+    resync : int, optional
         Frames between exact re-anchorings of the state (bounds the error
-        independently of the stream's length).
+        independently of the stream's length; default per precision,
+        :data:`RESYNC_BY_PRECISION`).
     chunk : int, optional
-        Frames per :meth:`process` call at most (default: as many as fit
-        48 MiB, 16 to 256, and at least ``window``).
+        Frames per kernel call at most (default: as many as fit 8 MiB, 16
+        to 256, and at least ``window``), and the ring's capacity.
     check_finite : bool, optional
         Look for NaN/Inf (default: for float input). Windows holding one get
         NaN/Inf coefficients; the pixel recovers exactly once it leaves.
     """
 
     def __init__(self, shape, dtype, *, window: int = 32, bands=None, taper: str = "rect", offset: float = 0.0,
-                 static_threshold: float = 0.0, tile: tuple[int, int] = TILE, resync: int = RESYNC,
-                 chunk: int | None = None, check_finite: bool | None = None, _ring: np.ndarray | None = None):
+                 static_threshold: float = 0.0, tile: tuple[int, int] = TILE, resync: int | None = None,
+                 chunk: int | None = None, check_finite: bool | None = None, precision: str = "single",
+                 _ring: np.ndarray | None = None):
         window = int(window)
         if window < 2:
             raise UserError(f"the window must hold at least 2 frames, got {window}")
@@ -349,15 +364,22 @@ class SlidingDFT:
         self.offset = float(offset)
         self.static_threshold = float(static_threshold)
         self.tile = (max(1, int(tile[0])), max(1, int(tile[1])))
-        self.resync = max(1, int(resync))
+        if precision not in PRECISIONS:
+            raise UserError(f"precision must be single or double, got {precision!r}")
+        self.precision = precision
+        self.state_dtype = np.dtype(np.float32 if precision == "single" else np.float64)
+        self.resync = max(1, int(resync if resync is not None else RESYNC_BY_PRECISION[precision]))
         self.row_len = self.shape[1] * (self.shape[2] if len(self.shape) == 3 else 1)
         self.npix = self.shape[0] * self.row_len
         self.check_finite = self.dtype.kind == "f" if check_finite is None else bool(check_finite)
         nb = len(self.plan.bins)
-        self._ctab, self._stab = twiddles(self.plan.bins, window)
+        c64, s64 = twiddles(self.plan.bins, window)
+        # the tables in the state's type: a sample enters and later leaves with the same rounded twiddle
+        self._ctab = np.ascontiguousarray(c64, self.state_dtype)
+        self._stab = np.ascontiguousarray(s64, self.state_dtype)
         self._what = taper_dft(taper, window, self.bands)  # (K,) coefficients of a constant 1
-        self.re = np.zeros((nb, self.npix))
-        self.im = np.zeros((nb, self.npix))
+        self.re = np.zeros((nb, self.npix), self.state_dtype)
+        self.im = np.zeros((nb, self.npix), self.state_dtype)
         th, tw = self.tile
         self.ntiles = -(-self.shape[0] // th) * -(-self.row_len // tw)
         self.stale = np.zeros(self.ntiles, bool)
@@ -444,16 +466,18 @@ class SlidingDFT:
         if n == 0 or K == 0:
             self.done = t0 + n
             return out.reshape((len(ends), K) + self.shape)
-        if t0 - self._anchor >= self.resync:
-            self.stale[:] = True
-            self._anchor = t0
-            self.stats["anchors"] += 1
         tau = self.static_threshold
         mode = np.zeros(self.ntiles, np.int8)
         ring = self.ring
         dcoff = self.offset * self.window
-        for s in range(0, n, self.chunk):
-            m = min(self.chunk, n - s)
+        s = 0
+        while s < n:
+            if t0 + s - self._anchor >= self.resync:
+                # exact re-anchoring on schedule: every tile's state is summed afresh from its window
+                self.stale[:] = True
+                self._anchor = t0 + s
+                self.stats["anchors"] += 1
+            m = min(self.chunk, n - s, self._anchor + self.resync - (t0 + s))
             sel = ends[(ends >= t0 + s) & (ends < t0 + s + m)]
             first = int(np.searchsorted(ends, t0 + s))
             o = out[first : first + len(sel)]
@@ -465,19 +489,20 @@ class SlidingDFT:
             self.stats["tile_chunks"] += self.ntiles
             self.stats["static"] += int(np.count_nonzero(mode == 1))
             self.stats["nonfinite"] += int(np.count_nonzero(mode == 2))
+            s += m
         self.done = t0 + n
         return out.reshape((len(ends), K) + self.shape)
 
     def state_coefficients(self) -> np.ndarray:
-        """The float64 state rotated to window phase: the rect-bin
+        """The sliding state rotated to window phase (in float64): the rect-bin
         coefficients (nb, *shape) complex128 of the window ending at the last
         processed frame (``plan.bins`` order; no taper, no black level), as
         the sliding update holds them (valid for tiles slid in the last
         chunk; the stability tests read it)."""
         e = self.done - 1
         ph = (e - self.window + 1) % self.window
-        rot = self._ctab[:, ph] - 1j * self._stab[:, ph]  # w^(k ph)
-        X = rot[:, None] * (self.re + 1j * self.im)
+        rot = self._ctab[:, ph].astype(np.float64) - 1j * self._stab[:, ph].astype(np.float64)  # w^(k ph)
+        X = rot[:, None] * (self.re.astype(np.float64) + 1j * self.im.astype(np.float64))
         return X.reshape((len(self.plan.bins),) + self.shape)
 
     def direct(self, e: int) -> np.ndarray:
@@ -516,9 +541,9 @@ class Spectrum:
 
 
 def stft(frames: np.ndarray, window: int = 32, hop: float = 1, bands=None, taper: str = "rect", *,
-         offset: float = 0.0, static_threshold: float = 0.0, tile=TILE, resync: int = RESYNC,
+         offset: float = 0.0, static_threshold: float = 0.0, tile=TILE, resync: int | None = None,
          chunk: int = 256, check_finite: bool | None = None, ends: Sequence[int] | None = None,
-         power: bool = False) -> Spectrum:
+         power: bool = False, precision: str = "single") -> Spectrum:
     """The sliding DFT of a clip held in memory (no copy of ``frames``).
 
     ``frames``: (T, H, W) or (T, H, W, C), C-contiguous, any sample type.
@@ -530,11 +555,11 @@ def stft(frames: np.ndarray, window: int = 32, hop: float = 1, bands=None, taper
     ring = frames.reshape(T, -1)
     sd = SlidingDFT(frames.shape[1:], frames.dtype, window=window, bands=bands, taper=taper, offset=offset,
                     static_threshold=static_threshold, tile=tile, resync=resync, chunk=chunk,
-                    check_finite=check_finite, _ring=ring)
+                    check_finite=check_finite, precision=precision, _ring=ring)
     ends = np.asarray(output_ends(T, window, hop) if ends is None else ends, np.int64)
     coeffs = np.empty((len(ends), len(sd.bands)) + frames.shape[1:], np.float32 if power else np.complex64)
-    # process in slices so that the periodic re-anchoring happens on schedule
-    step = max(1, min(sd.resync, 1 << 14))
+    # process in slices (process() re-anchors on schedule within each)
+    step = 1 << 14
     for a in range(0, T, step):
         b = min(T, a + step)
         sd.count = b

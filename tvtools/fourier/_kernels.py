@@ -47,18 +47,187 @@ def _sample(ring, t, L, p):
     return np.float64(ring[t % L, p])
 
 
+# Index conventions for the compiler: inner loops index slices with the loop variable itself (``dst[c]``, not
+# ``du[off + c]``): an index that might be negative gets numpy's wraparound, which turns contiguous stores into
+# scatters (3-5x slower); and 2-D rows are sliced (``ring[row, a:b]``) rather than indexed per sample.
+
+
+@njit(cache=True)
+def _load_rows(ring, row, r0, r1, c0, c1, row_len, du):
+    """``du`` (the tile's samples, rows after rows) = frame ``row`` of the
+    ring over the tile, converted to ``du``'s type."""
+    w_ = c1 - c0
+    for r in range(r0, r1):
+        src = ring[row, r * row_len + c0 : r * row_len + c1]
+        dst = du[(r - r0) * w_ : (r - r0 + 1) * w_]
+        for c in range(w_):
+            dst[c] = src[c]
+
+
+@njit(cache=True)
+def _diff_rows(ring, rn, ro, r0, r1, c0, c1, row_len, du, tmp):
+    """``du`` = frame ``rn`` minus frame ``ro`` over the tile, each converted
+    to ``du``'s type first (exact for integer samples up to 2^24 in float32)."""
+    w_ = c1 - c0
+    for r in range(r0, r1):
+        a = ring[rn, r * row_len + c0 : r * row_len + c1]
+        b = ring[ro, r * row_len + c0 : r * row_len + c1]
+        dst = du[(r - r0) * w_ : (r - r0 + 1) * w_]
+        for c in range(w_):
+            dst[c] = a[c]
+        for c in range(w_):
+            tmp[c] = b[c]
+        for c in range(w_):
+            dst[c] -= tmp[c]
+
+
+@njit(cache=True, fastmath={"contract"})
+def _pass8(D, u, a, b, real, ct, st, p, W, m):
+    """``a + i b += sum_{j<8} D[u + j] (ct + i st)[(p + j) % W]``: eight
+    frames in one pass over the state, as a pairwise tree (one rounding of
+    the state per eight frames)."""
+    c0 = ct[p % W]
+    c1 = ct[(p + 1) % W]
+    c2 = ct[(p + 2) % W]
+    c3 = ct[(p + 3) % W]
+    c4 = ct[(p + 4) % W]
+    c5 = ct[(p + 5) % W]
+    c6 = ct[(p + 6) % W]
+    c7 = ct[(p + 7) % W]
+    d0 = D[u]
+    d1 = D[u + 1]
+    d2 = D[u + 2]
+    d3 = D[u + 3]
+    d4 = D[u + 4]
+    d5 = D[u + 5]
+    d6 = D[u + 6]
+    d7 = D[u + 7]
+    if real:
+        for q in range(m):
+            a[q] += ((d0[q] * c0 + d1[q] * c1) + (d2[q] * c2 + d3[q] * c3)) + \
+                ((d4[q] * c4 + d5[q] * c5) + (d6[q] * c6 + d7[q] * c7))
+        return
+    s0 = st[p % W]
+    s1 = st[(p + 1) % W]
+    s2 = st[(p + 2) % W]
+    s3 = st[(p + 3) % W]
+    s4 = st[(p + 4) % W]
+    s5 = st[(p + 5) % W]
+    s6 = st[(p + 6) % W]
+    s7 = st[(p + 7) % W]
+    for q in range(m):  # real and imaginary parts in one pass: the samples loaded once
+        e0 = d0[q]
+        e1 = d1[q]
+        e2 = d2[q]
+        e3 = d3[q]
+        e4 = d4[q]
+        e5 = d5[q]
+        e6 = d6[q]
+        e7 = d7[q]
+        a[q] += ((e0 * c0 + e1 * c1) + (e2 * c2 + e3 * c3)) + ((e4 * c4 + e5 * c5) + (e6 * c6 + e7 * c7))
+        b[q] += ((e0 * s0 + e1 * s1) + (e2 * s2 + e3 * s3)) + ((e4 * s4 + e5 * s5) + (e6 * s6 + e7 * s7))
+
+
+@njit(cache=True, fastmath={"contract"})
+def _pass4(D, u, a, b, real, ct, st, p, W, m):
+    """:func:`_pass8` for four frames."""
+    c0 = ct[p % W]
+    c1 = ct[(p + 1) % W]
+    c2 = ct[(p + 2) % W]
+    c3 = ct[(p + 3) % W]
+    d0 = D[u]
+    d1 = D[u + 1]
+    d2 = D[u + 2]
+    d3 = D[u + 3]
+    if real:
+        for q in range(m):
+            a[q] += (d0[q] * c0 + d1[q] * c1) + (d2[q] * c2 + d3[q] * c3)
+        return
+    s0 = st[p % W]
+    s1 = st[(p + 1) % W]
+    s2 = st[(p + 2) % W]
+    s3 = st[(p + 3) % W]
+    for q in range(m):
+        e0 = d0[q]
+        e1 = d1[q]
+        e2 = d2[q]
+        e3 = d3[q]
+        a[q] += (e0 * c0 + e1 * c1) + (e2 * c2 + e3 * c3)
+        b[q] += (e0 * s0 + e1 * s1) + (e2 * s2 + e3 * s3)
+
+
+@njit(cache=True, fastmath={"contract"})
+def _pass2(D, u, a, b, real, ct, st, p, W, m):
+    """:func:`_pass8` for two frames."""
+    c0 = ct[p % W]
+    c1 = ct[(p + 1) % W]
+    d0 = D[u]
+    d1 = D[u + 1]
+    if real:
+        for q in range(m):
+            a[q] += d0[q] * c0 + d1[q] * c1
+        return
+    s0 = st[p % W]
+    s1 = st[(p + 1) % W]
+    for q in range(m):
+        e0 = d0[q]
+        e1 = d1[q]
+        a[q] += e0 * c0 + e1 * c1
+        b[q] += e0 * s0 + e1 * s1
+
+
+@njit(cache=True, fastmath={"contract"})
+def _pass1(D, u, a, b, real, ct, st, p, W, m):
+    """:func:`_pass8` for one frame."""
+    c0 = ct[p % W]
+    d0 = D[u]
+    if real:
+        for q in range(m):
+            a[q] += d0[q] * c0
+        return
+    s0 = st[p % W]
+    for q in range(m):
+        e0 = d0[q]
+        a[q] += e0 * c0
+        b[q] += e0 * s0
+
+
+@njit(cache=True)
+def _update(D, g, ar, ai, realbin, ctab, stab, t, W, m):
+    """Add frames ``t .. t+g-1`` (their samples or differences in ``D[0 ..
+    g-1]``, g <= 8) into the state of every bin: ``Y_k += D[u] w^(-k (t+u))``,
+    in passes of 8, 4, 2 and 1 frames."""
+    nb = ar.shape[0]
+    u = 0
+    while u < g:
+        left = g - u
+        k = 8 if left >= 8 else (4 if left >= 4 else (2 if left >= 2 else 1))
+        p = (t + u) % W
+        for i in range(nb):
+            if k == 8:
+                _pass8(D, u, ar[i], ai[i], realbin[i], ctab[i], stab[i], p, W, m)
+            elif k == 4:
+                _pass4(D, u, ar[i], ai[i], realbin[i], ctab[i], stab[i], p, W, m)
+            elif k == 2:
+                _pass2(D, u, ar[i], ai[i], realbin[i], ctab[i], stab[i], p, W, m)
+            else:
+                _pass1(D, u, ar[i], ai[i], realbin[i], ctab[i], stab[i], p, W, m)
+        u += k
+
+
 @njit(cache=True, fastmath={"contract"})
 def _emit_band(ob, a, b, c, s, a_off, r0, r1, c0, c1, row_len):
     """One band of one tile: ``(c - i s)(a - a_off + i b)`` into the float32 pairs ``ob``."""
     w_ = c1 - c0
     for r in range(r0, r1):
-        base = 2 * (r * row_len + c0)
-        off = (r - r0) * w_
+        dst = ob[2 * (r * row_len + c0) : 2 * (r * row_len + c1)]
+        sa = a[(r - r0) * w_ : (r - r0 + 1) * w_]
+        sb = b[(r - r0) * w_ : (r - r0 + 1) * w_]
         for cc in range(w_):
-            yr = a[off + cc] - a_off
-            yi = b[off + cc]
-            ob[base + 2 * cc] = c * yr + s * yi
-            ob[base + 2 * cc + 1] = c * yi - s * yr
+            yr = sa[cc] - a_off
+            yi = sb[cc]
+            dst[2 * cc] = c * yr + s * yi
+            dst[2 * cc + 1] = c * yi - s * yr
 
 
 @njit(cache=True, fastmath={"contract"})
@@ -66,12 +235,13 @@ def _emit_band_power(ob, a, b, a_off, r0, r1, c0, c1, row_len):
     """One band of one tile as power ``(a - a_off)^2 + b^2`` (no rotation: it is unitary)."""
     w_ = c1 - c0
     for r in range(r0, r1):
-        base = r * row_len + c0
-        off = (r - r0) * w_
+        dst = ob[r * row_len + c0 : r * row_len + c1]
+        sa = a[(r - r0) * w_ : (r - r0 + 1) * w_]
+        sb = b[(r - r0) * w_ : (r - r0 + 1) * w_]
         for cc in range(w_):
-            yr = a[off + cc] - a_off
-            yi = b[off + cc]
-            ob[base + cc] = yr * yr + yi * yi
+            yr = sa[cc] - a_off
+            yi = sb[cc]
+            dst[cc] = yr * yr + yi * yi
 
 
 @njit(cache=True, fastmath={"contract"})
@@ -79,21 +249,20 @@ def _emit_plain(o, e, W, ar, ai, kbin, ctab, stab, combo_idx, outf, r0, r1, c0, 
                 dcoff):
     """:func:`_emit` when every band is one rect bin (a rect taper): kept
     apart, the compiler vectorises it (twice as fast as inside the general
-    function)."""
+    function). Arithmetic in the state's type (``ctab[:, 0]`` is exactly 1
+    and ``stab[:, 0]`` 0: phase 0 is no rotation)."""
     K = combo_idx.shape[0]
-    ph = (e - W + 1) % W
+    ph = (e - W + 1) % W if rotate else 0
+    off = np.empty(2, ar.dtype)  # the black level's DC in the state's type, and a zero
+    off[0] = dcoff
+    off[1] = 0.0
     for bnd in range(K):
         i = combo_idx[bnd, 0]
-        a_off = dcoff if kbin[i] == 0 else 0.0
+        a_off = off[0] if kbin[i] == 0 else off[1]
         if power:
             _emit_band_power(outf[o, bnd], ar[i], ai[i], a_off, r0, r1, c0, c1, row_len)
             continue
-        c = 1.0
-        s = 0.0
-        if rotate:
-            c = ctab[i, ph]
-            s = stab[i, ph]  # w^(k ph) = c - i s
-        _emit_band(outf[o, bnd], ar[i], ai[i], c, s, a_off, r0, r1, c0, c1, row_len)
+        _emit_band(outf[o, bnd], ar[i], ai[i], ctab[i, ph], stab[i, ph], a_off, r0, r1, c0, c1, row_len)
 
 
 @njit(cache=True, fastmath={"contract"})
@@ -104,7 +273,7 @@ def _emit(o, e, W, ar, ai, xr, xi, kbin, ctab, stab, combo_idx, combo_conj, comb
     float32 |X|^2): rotate the state to window phase (``rotate``; else
     ``ar, ai`` already hold window-relative coefficients), combine rect bins
     into tapered bands (``plain`` bands are one rect bin as it is).
-    ``xr, xi``: scratch."""
+    ``xr, xi``: scratch of the state's shape and type."""
     nb = ar.shape[0]
     K = combo_idx.shape[0]
     J = combo_idx.shape[1]
@@ -114,22 +283,20 @@ def _emit(o, e, W, ar, ai, xr, xi, kbin, ctab, stab, combo_idx, combo_conj, comb
         return
     w_ = c1 - c0
     m = (r1 - r0) * w_
-    ph = (e - W + 1) % W
+    ph = (e - W + 1) % W if rotate else 0
+    off = np.empty(2, ar.dtype)
+    off[0] = dcoff
+    off[1] = 0.0
     rotated = False
     for bnd in range(K):
         ob = outf[o, bnd]
         if plain[bnd]:
             i = combo_idx[bnd, 0]
-            a_off = dcoff if kbin[i] == 0 else 0.0
+            a_off = off[0] if kbin[i] == 0 else off[1]
             if power:
                 _emit_band_power(ob, ar[i], ai[i], a_off, r0, r1, c0, c1, row_len)
                 continue
-            c = 1.0
-            s = 0.0
-            if rotate:
-                c = ctab[i, ph]
-                s = stab[i, ph]  # w^(k ph) = c - i s
-            _emit_band(ob, ar[i], ai[i], c, s, a_off, r0, r1, c0, c1, row_len)
+            _emit_band(ob, ar[i], ai[i], ctab[i, ph], stab[i, ph], a_off, r0, r1, c0, c1, row_len)
             continue
         if not rotated:
             for i in range(nb):
@@ -137,20 +304,17 @@ def _emit(o, e, W, ar, ai, xr, xi, kbin, ctab, stab, combo_idx, combo_conj, comb
                 b = ai[i]
                 u = xr[i]
                 v = xi[i]
-                c = 1.0
-                s = 0.0
-                if rotate:
-                    c = ctab[i, ph]
-                    s = stab[i, ph]
-                a_off = dcoff if kbin[i] == 0 else 0.0
+                c = ctab[i, ph]
+                s = stab[i, ph]
+                a_off = off[0] if kbin[i] == 0 else off[1]
                 for q in range(m):
                     u[q] = c * (a[q] - a_off) + s * b[q]
                     v[q] = c * b[q] - s * (a[q] - a_off)
             rotated = True
-        tr = np.empty(w_)
-        ti = np.empty(w_)
+        tr = np.empty(w_, ar.dtype)
+        ti = np.empty(w_, ar.dtype)
         for r in range(r0, r1):
-            off = (r - r0) * w_
+            off_ = (r - r0) * w_
             tr[:] = 0.0
             ti[:] = 0.0
             for j in range(J):
@@ -159,23 +323,47 @@ def _emit(o, e, W, ar, ai, xr, xi, kbin, ctab, stab, combo_idx, combo_conj, comb
                     continue
                 wt = combo_w[bnd, j]
                 wi = -wt if combo_conj[bnd, j] else wt
-                u = xr[idx]
-                v = xi[idx]
+                u = xr[idx, off_ : off_ + w_]
+                v = xi[idx, off_ : off_ + w_]
                 for cc in range(w_):
-                    tr[cc] += wt * u[off + cc]
-                    ti[cc] += wi * v[off + cc]
+                    tr[cc] += wt * u[cc]
+                    ti[cc] += wi * v[cc]
             if power:
-                base = r * row_len + c0
+                dst = ob[r * row_len + c0 : r * row_len + c1]
                 for cc in range(w_):
-                    ob[base + cc] = tr[cc] * tr[cc] + ti[cc] * ti[cc]
+                    dst[cc] = tr[cc] * tr[cc] + ti[cc] * ti[cc]
             else:
-                base = 2 * (r * row_len + c0)
+                dst = ob[2 * (r * row_len + c0) : 2 * (r * row_len + c1)]
                 for cc in range(w_):
-                    ob[base + 2 * cc] = tr[cc]
-                    ob[base + 2 * cc + 1] = ti[cc]
+                    dst[2 * cc] = tr[cc]
+                    dst[2 * cc + 1] = ti[cc]
 
 
-@njit(cache=True, fastmath={"contract"})
+@njit(cache=True)
+def _moved(ring, row, rref, r0, r1, c0, c1, row_len, tau, zero_ref):
+    """Samples of the tile in frame ``row`` that differ by more than ``tau``
+    from frame ``rref`` (or from zero): an integer count, in the samples' own
+    type when ``tau`` is 0 (the compiler vectorises it without fastmath)."""
+    moved = 0
+    for r in range(r0, r1):
+        a = ring[row, r * row_len + c0 : r * row_len + c1]
+        b = ring[rref, r * row_len + c0 : r * row_len + c1]
+        if tau == 0.0 and zero_ref:
+            for c in range(c1 - c0):
+                moved += a[c] != 0
+        elif tau == 0.0:
+            for c in range(c1 - c0):
+                moved += a[c] != b[c]
+        elif zero_ref:
+            for c in range(c1 - c0):
+                moved += abs(np.float64(a[c])) > tau
+        else:
+            for c in range(c1 - c0):
+                moved += abs(np.float64(a[c]) - np.float64(b[c])) > tau
+    return moved
+
+
+@njit(cache=True)
 def _tile(ring, t0, n, W, kbin, realbin, ctab, stab, combo_idx, combo_conj, combo_w, plain, ends, re, im, stale,
           tile, tau, check_finite, r0, r1, c0, c1, row_len, dcoff, out, mode, power):
     L = ring.shape[0]
@@ -191,9 +379,9 @@ def _tile(ring, t0, n, W, kbin, realbin, ctab, stab, combo_idx, combo_conj, comb
         for t in range(max(t0 - W, 0), t0 + n):
             row = t % L
             for r in range(r0, r1):
-                base = r * row_len
-                for c in range(c0, c1):
-                    v = np.float64(ring[row, base + c])
+                src = ring[row, r * row_len + c0 : r * row_len + c1]
+                for c in range(w_):
+                    v = np.float64(src[c])
                     bad += 0 if v - v == 0.0 else 1  # NaN and +-Inf give NaN
         finite = bad == 0
     static = False
@@ -204,38 +392,24 @@ def _tile(ring, t0, n, W, kbin, realbin, ctab, stab, combo_idx, combo_conj, comb
         zero_ref = t0 - W < 0 and n_out > 0 and ends[0] < W - 1  # a window reaching before the stream: zeros
         rref = ta % L
         for t in range(ta, t0 + n):
-            row = t % L
-            moved = 0  # an integer count, not a float max: the compiler vectorises it without fastmath
-            for r in range(r0, r1):
-                base = r * row_len
-                if tau == 0.0 and zero_ref:
-                    for c in range(c0, c1):
-                        moved += ring[row, base + c] != 0  # in the samples' own type: 4x faster than in float
-                elif tau == 0.0:
-                    for c in range(c0, c1):
-                        moved += ring[row, base + c] != ring[rref, base + c]
-                elif zero_ref:
-                    for c in range(c0, c1):
-                        moved += abs(np.float64(ring[row, base + c])) > tau
-                else:
-                    for c in range(c0, c1):
-                        moved += abs(np.float64(ring[row, base + c]) - np.float64(ring[rref, base + c])) > tau
-            if moved:
+            if _moved(ring, t % L, rref, r0, r1, c0, c1, row_len, tau, zero_ref):
                 static = False
                 break
-    ar = np.empty((nb, m))
-    ai = np.empty((nb, m))
-    xr = np.empty((nb, m))
-    xi = np.empty((nb, m))
+    if not finite or static:
+        fr = np.empty((nb, m))
+        fi = np.empty((nb, m))
+        gr = np.empty((nb, m))
+        gi = np.empty((nb, m))
     if not finite:
-        # 2a. non-finite samples: every window straight from its samples (NaN stays in the windows holding it)
+        # 2a. non-finite samples: every window straight from its samples in float64 (NaN stays in the windows
+        # holding it)
         mode[tile] = 2
         for o in range(n_out):
             e = ends[o]
             for i in range(nb):
                 for q in range(m):
-                    ar[i, q] = 0.0
-                    ai[i, q] = 0.0
+                    fr[i, q] = 0.0
+                    fi[i, q] = 0.0
             for mm in range(W):
                 t = e - W + 1 + mm
                 if t < 0:
@@ -247,178 +421,110 @@ def _tile(ring, t0, n, W, kbin, realbin, ctab, stab, combo_idx, combo_conj, comb
                     for c in range(c0, c1):
                         v = np.float64(ring[row, base + c])
                         for i in range(nb):
-                            ar[i, off + c] += v * ctab[i, mm]
-                            ai[i, off + c] += v * stab[i, mm]
-            _emit(o, e, W, ar, ai, xr, xi, kbin, ctab, stab, combo_idx, combo_conj, combo_w, plain, out, r0, r1, c0, c1,
+                            fr[i, off + c] += v * np.float64(ctab[i, mm])
+                            fi[i, off + c] += v * np.float64(stab[i, mm])
+            _emit(o, e, W, fr, fi, gr, gi, kbin, ctab, stab, combo_idx, combo_conj, combo_w, plain, out, r0, r1, c0, c1,
                   row_len, False, power, dcoff)
         stale[tile] = True
         return
     if static:
-        # 2b. static tile: every rect bin but DC is zero; the DC is a running window sum (exact for
+        # 2b. static tile: every rect bin but DC is zero; the DC is a running window sum in float64 (exact for
         # integer samples; for float ones re-summed from the window at every chunk)
         mode[tile] = 1
         for i in range(nb):
             for q in range(m):
-                ar[i, q] = 0.0
-                ai[i, q] = 0.0
+                fr[i, q] = 0.0
+                fi[i, q] = 0.0
         i0 = -1
         for i in range(nb):
             if kbin[i] == 0:
                 i0 = i
         if i0 < 0:  # no DC requested: every output of this tile is zero
             for o in range(n_out):
-                _emit(o, ends[o], W, ar, ai, xr, xi, kbin, ctab, stab, combo_idx, combo_conj, combo_w, plain, out,
+                _emit(o, ends[o], W, fr, fi, gr, gi, kbin, ctab, stab, combo_idx, combo_conj, combo_w, plain, out,
                       r0, r1, c0, c1, row_len, False, power, dcoff)
             stale[tile] = True
             return
-        dc = ar[i0]
+        dc = fr[i0]
+        du = np.empty(m)
+        tmp = np.empty(w_)
         if tau == 0.0 and not zero_ref:
             # nothing changes: every window's DC is W times the samples
-            row = ta % L
-            for r in range(r0, r1):
-                base = r * row_len
-                off = (r - r0) * w_ - c0
-                for c in range(c0, c1):
-                    dc[off + c] = W * np.float64(ring[row, base + c])
+            _load_rows(ring, ta % L, r0, r1, c0, c1, row_len, dc)
+            for q in range(m):
+                dc[q] *= W
             for o in range(n_out):
-                _emit(o, ends[o], W, ar, ai, xr, xi, kbin, ctab, stab, combo_idx, combo_conj, combo_w, plain, out,
+                _emit(o, ends[o], W, fr, fi, gr, gi, kbin, ctab, stab, combo_idx, combo_conj, combo_w, plain, out,
                       r0, r1, c0, c1, row_len, False, power, dcoff)
             stale[tile] = True
             return
         for t in range(max(t0 - W, 0), t0):  # the window before the chunk
-            row = t % L
-            for r in range(r0, r1):
-                base = r * row_len
-                off = (r - r0) * w_ - c0
-                for c in range(c0, c1):
-                    dc[off + c] += np.float64(ring[row, base + c])
+            _load_rows(ring, t % L, r0, r1, c0, c1, row_len, du)
+            for q in range(m):
+                dc[q] += du[q]
         oi = 0
         for j in range(n):
             t = t0 + j
-            rn = t % L
             if t >= W:
-                ro = (t - W) % L
-                for r in range(r0, r1):
-                    base = r * row_len
-                    off = (r - r0) * w_ - c0
-                    for c in range(c0, c1):
-                        dc[off + c] += np.float64(ring[rn, base + c]) - np.float64(ring[ro, base + c])
+                _diff_rows(ring, t % L, (t - W) % L, r0, r1, c0, c1, row_len, du, tmp)
             else:
-                for r in range(r0, r1):
-                    base = r * row_len
-                    off = (r - r0) * w_ - c0
-                    for c in range(c0, c1):
-                        dc[off + c] += np.float64(ring[rn, base + c])
+                _load_rows(ring, t % L, r0, r1, c0, c1, row_len, du)
+            for q in range(m):
+                dc[q] += du[q]
             while oi < n_out and ends[oi] == t:
-                _emit(oi, t, W, ar, ai, xr, xi, kbin, ctab, stab, combo_idx, combo_conj, combo_w, plain, out, r0,
+                _emit(oi, t, W, fr, fi, gr, gi, kbin, ctab, stab, combo_idx, combo_conj, combo_w, plain, out, r0,
                       r1, c0, c1, row_len, False, power, dcoff)
                 oi += 1
         stale[tile] = True
         return
-    # 2c. active tile: the sliding update
+    # 2c. active tile: the sliding update, in the state's type (float32 or float64)
     mode[tile] = 0
+    ar = np.empty((nb, m), re.dtype)
+    ai = np.empty((nb, m), re.dtype)
+    D = np.empty((8, m), re.dtype)
+    tmp = np.empty(w_, re.dtype)
     if stale[tile]:
-        # exact re-anchoring from the W frames before the chunk
+        # exact re-anchoring: the window before the chunk summed afresh, by the same grouped update from zero
         for i in range(nb):
             for q in range(m):
                 ar[i, q] = 0.0
                 ai[i, q] = 0.0
-        for t in range(max(t0 - W, 0), t0):
-            row = t % L
-            ph = t % W
-            for r in range(r0, r1):
-                base = r * row_len
-                off = (r - r0) * w_ - c0
-                for c in range(c0, c1):
-                    v = np.float64(ring[row, base + c])
-                    for i in range(nb):
-                        ar[i, off + c] += v * ctab[i, ph]
-                        ai[i, off + c] += v * stab[i, ph]
+        t = max(t0 - W, 0)
+        while t < t0:
+            g = min(8, t0 - t)
+            for u in range(g):
+                _load_rows(ring, (t + u) % L, r0, r1, c0, c1, row_len, D[u])
+            _update(D, g, ar, ai, realbin, ctab, stab, t, W, m)
+            t += g
         stale[tile] = False
     else:
         for i in range(nb):
             for r in range(r0, r1):
-                base = r * row_len
-                off = (r - r0) * w_ - c0
-                for c in range(c0, c1):
-                    ar[i, off + c] = re[i, base + c]
-                    ai[i, off + c] = im[i, base + c]
-    D = np.empty((4, m))
+                a = re[i, r * row_len + c0 : r * row_len + c1]
+                b = im[i, r * row_len + c0 : r * row_len + c1]
+                da = ar[i, (r - r0) * w_ : (r - r0 + 1) * w_]
+                db = ai[i, (r - r0) * w_ : (r - r0 + 1) * w_]
+                for c in range(w_):
+                    da[c] = a[c]
+                    db[c] = b[c]
+    xr = np.empty((nb, m), re.dtype) if not np.all(plain) else ar
+    xi = np.empty((nb, m), re.dtype) if not np.all(plain) else ai
     oi = 0
     while oi < n_out and ends[oi] < t0:
         oi += 1
     j = 0
     while j < n:
         t = t0 + j
-        g = min(4, n - j)
+        g = min(8, n - j)
         if oi < n_out:
             g = min(g, ends[oi] - t + 1)
         for u in range(g):
             tt = t + u
-            rn = tt % L
-            du = D[u]
             if tt >= W:
-                ro = (tt - W) % L
-                for r in range(r0, r1):
-                    base = r * row_len
-                    off = (r - r0) * w_ - c0
-                    for c in range(c0, c1):
-                        du[off + c] = np.float64(ring[rn, base + c]) - np.float64(ring[ro, base + c])
+                _diff_rows(ring, tt % L, (tt - W) % L, r0, r1, c0, c1, row_len, D[u], tmp)
             else:
-                for r in range(r0, r1):
-                    base = r * row_len
-                    off = (r - r0) * w_ - c0
-                    for c in range(c0, c1):
-                        du[off + c] = np.float64(ring[rn, base + c])
-        if g == 4:
-            p0 = t % W
-            p1 = (t + 1) % W
-            p2 = (t + 2) % W
-            p3 = (t + 3) % W
-            d0 = D[0]
-            d1 = D[1]
-            d2 = D[2]
-            d3 = D[3]
-            for i in range(nb):
-                a = ar[i]
-                c0_ = ctab[i, p0]
-                c1_ = ctab[i, p1]
-                c2_ = ctab[i, p2]
-                c3_ = ctab[i, p3]
-                if kbin[i] == 0:
-                    for q in range(m):
-                        a[q] += (d0[q] + d1[q]) + (d2[q] + d3[q])
-                elif realbin[i]:
-                    for q in range(m):
-                        a[q] += (d0[q] * c0_ + d1[q] * c1_) + (d2[q] * c2_ + d3[q] * c3_)
-                else:
-                    bb = ai[i]
-                    s0 = stab[i, p0]
-                    s1 = stab[i, p1]
-                    s2 = stab[i, p2]
-                    s3 = stab[i, p3]
-                    for q in range(m):  # real and imaginary parts in one pass: the differences loaded once
-                        e0 = d0[q]
-                        e1 = d1[q]
-                        e2 = d2[q]
-                        e3 = d3[q]
-                        a[q] += (e0 * c0_ + e1 * c1_) + (e2 * c2_ + e3 * c3_)
-                        bb[q] += (e0 * s0 + e1 * s1) + (e2 * s2 + e3 * s3)
-        else:
-            for u in range(g):
-                ph = (t + u) % W
-                du = D[u]
-                for i in range(nb):
-                    a = ar[i]
-                    ck = ctab[i, ph]
-                    for q in range(m):
-                        a[q] += du[q] * ck
-                    if realbin[i]:
-                        continue
-                    bb = ai[i]
-                    sk = stab[i, ph]
-                    for q in range(m):
-                        bb[q] += du[q] * sk
+                _load_rows(ring, tt % L, r0, r1, c0, c1, row_len, D[u])
+        _update(D, g, ar, ai, realbin, ctab, stab, t, W, m)
         j += g
         if oi < n_out and ends[oi] == t + g - 1:
             _emit(oi, ends[oi], W, ar, ai, xr, xi, kbin, ctab, stab, combo_idx, combo_conj, combo_w, plain, out, r0, r1,
@@ -426,11 +532,13 @@ def _tile(ring, t0, n, W, kbin, realbin, ctab, stab, combo_idx, combo_conj, comb
             oi += 1
     for i in range(nb):
         for r in range(r0, r1):
-            base = r * row_len
-            off = (r - r0) * w_ - c0
-            for c in range(c0, c1):
-                re[i, base + c] = ar[i, off + c]
-                im[i, base + c] = ai[i, off + c]
+            a = re[i, r * row_len + c0 : r * row_len + c1]
+            b = im[i, r * row_len + c0 : r * row_len + c1]
+            sa = ar[i, (r - r0) * w_ : (r - r0 + 1) * w_]
+            sb = ai[i, (r - r0) * w_ : (r - r0 + 1) * w_]
+            for c in range(w_):
+                a[c] = sa[c]
+                b[c] = sb[c]
 
 
 @njit(cache=True, parallel=True)
@@ -451,7 +559,7 @@ def sdft_chunk(ring, t0, n, W, kbin, realbin, ctab, stab, combo_idx, combo_conj,
         The rect bins computed, each in ``0 .. W//2``.
     realbin : ndarray (nb,) bool
         Bins whose twiddles are real (k = 0 and k = W/2): no imaginary state.
-    ctab, stab : ndarray (nb, W) float64
+    ctab, stab : ndarray (nb, W), the state's type
         ``cos(2 pi k m / W)`` and ``-sin(2 pi k m / W)``: ``w^(-k m) = ctab + i stab``.
     combo_idx, combo_conj, combo_w : ndarray (K, J)
         Output band ``b`` is ``sum_j combo_w[b, j] * X[combo_idx[b, j]]``,
@@ -460,8 +568,9 @@ def sdft_chunk(ring, t0, n, W, kbin, realbin, ctab, stab, combo_idx, combo_conj,
         Bands that are one rect bin as it is (every band of a rect taper).
     ends : ndarray (n_out,) int64
         Absolute last frames of the windows to output, ascending, in ``[t0, t0+n)``.
-    re, im : ndarray (nb, npix) float64
-        The state ``Y_k(t0 - 1)``, updated in place to ``Y_k(t0 + n - 1)``.
+    re, im : ndarray (nb, npix) float32 or float64
+        The state ``Y_k(t0 - 1)``, updated in place to ``Y_k(t0 + n - 1)``;
+        its type is the type of the sliding arithmetic.
     stale : ndarray (ntiles,) bool
         Tiles whose state is not valid: re-anchored exactly from the window
         before use (after a skip, a non-finite chunk, or periodically).

@@ -60,6 +60,7 @@ class Options:
     bands: str | None = None
     taper: str = "rect"
     static_threshold: str = "0"
+    precision: str = "single"
     nonfinite: str = "error"
     mosaic: bool = False
     scale: str = "shared"
@@ -210,7 +211,7 @@ def run_fourier(o: Options) -> None:
                 raise UserError("--static-threshold must be >= 0 (or off)")
         # edit: gains on the plain DFT of each window, the taper weighs the overlap-add (Editor)
         sd = SlidingDFT(h.shape, h.np_dtype, window=W, bands=bands, taper="rect" if o.mode == "edit" else o.taper,
-                        offset=h.black_level, static_threshold=tau)
+                        offset=h.black_level, static_threshold=tau, precision=o.precision)
         freqs = band_frequencies(sd.bands, W, fs).tolist()
         info = {"mode": o.mode, "window": W, "hop": hop, "taper": o.taper, "bands": sd.bands,
                 "frequency_hz": freqs if fs else None, "input_fps": fs, "convention": CONVENTION}
@@ -438,6 +439,8 @@ def run_fourier(o: Options) -> None:
 @click.option("--static-threshold", default="0", show_default=True, metavar="FRACTION|auto|off",
               help="Skip tiles whose samples vary at most this fraction of the white level (0: only unchanging "
                    "tiles, exact; auto: 8x the noise of the first frames).")
+@click.option("--precision", type=click.Choice(["single", "double"]), default="single", show_default=True,
+              help="The sliding state: float32 re-anchored every 256 frames (fast), or float64 every 65,536.")
 @click.option("--nonfinite", type=click.Choice(["error", "keep", "zero"]), default="error", show_default=True,
               help="NaN/Inf in float input: refuse, keep (NaN in the windows holding them), or zero.")
 @click.option("--mosaic", is_flag=True, help="power: the paper's 3x3 tiled display of the first nine bands.")
@@ -455,7 +458,7 @@ def run_fourier(o: Options) -> None:
 @click.option("--abs", "absolute", is_flag=True, help="edit: write |edited - black| + black (motion magnitude).")
 @common_options
 def cli(mode, input_, output, format_, input_format, fps, window, hop, rate, bands, taper, static_threshold,
-        nonfinite, mosaic, scale, log_scale, decades, threshold, legend, gains, at, absolute, quiet, debug):
+        precision, nonfinite, mosaic, scale, log_scale, decades, threshold, legend, gains, at, absolute, quiet, debug):
     """The Fourier camera: a per-pixel sliding temporal DFT. MODE is power,
     maxfreq, edit or spectrum."""
     ctx = click.get_current_context()
@@ -469,7 +472,7 @@ def cli(mode, input_, output, format_, input_format, fps, window, hop, rate, ban
         raise UserError("--threshold must be >= 0")
     o = Options(mode=mode, input=input_, output=output, format=format_, input_format=input_format, fps=fps,
                 window=window, hop=hop, rate=rate, bands=bands, taper=taper, static_threshold=static_threshold,
-                nonfinite=nonfinite, mosaic=mosaic, scale=scale, log_scale=log_scale, decades=decades,
+                precision=precision, nonfinite=nonfinite, mosaic=mosaic, scale=scale, log_scale=log_scale, decades=decades,
                 threshold=threshold, legend=legend, gains=list(gains), at=at, absolute=absolute, quiet=quiet)
     check_mode_options(o, given)
     run_fourier(o)
