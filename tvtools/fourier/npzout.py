@@ -14,26 +14,8 @@ import zipfile
 
 import numpy as np
 
+from tvtools.frames.npzfmt import SinkFile
 from tvtools.frames.streams import ByteSink
-
-
-class _SinkFile:
-    """The minimal non-seekable file object zipfile needs for streaming."""
-
-    def __init__(self, sink: ByteSink):
-        self._sink = sink
-        self._pos = 0
-
-    def write(self, b):
-        self._sink.write(b)
-        self._pos += len(b)
-        return len(b)
-
-    def tell(self):
-        return self._pos
-
-    def flush(self):
-        pass
 
 
 class ArraysWriter:
@@ -70,7 +52,7 @@ class ArraysWriter:
         self._closed = True
         sink = ByteSink(self.dest)
         try:
-            with zipfile.ZipFile(_SinkFile(sink), "w", zipfile.ZIP_STORED, allowZip64=True) as zf:
+            with zipfile.ZipFile(SinkFile(sink), "w", zipfile.ZIP_STORED, allowZip64=True) as zf:
                 for k, (f, shape, dtype) in self._spools.items():
                     with zf.open(k + ".npy", "w", force_zip64=True) as out:
                         hdr = {"descr": np.lib.format.dtype_to_descr(dtype), "fortran_order": False,

@@ -217,7 +217,7 @@ class Writer(FrameWriter):
         sink = ByteSink(self._dest)
         try:
             with zipfile.ZipFile(
-                _SinkFile(sink), "w", zipfile.ZIP_DEFLATED if self._compress else zipfile.ZIP_STORED,
+                SinkFile(sink), "w", zipfile.ZIP_DEFLATED if self._compress else zipfile.ZIP_STORED,
                 allowZip64=True,
             ) as zf:
                 with zf.open("frames.npy", "w", force_zip64=True) as f:
@@ -243,7 +243,7 @@ class Writer(FrameWriter):
             sink.close()
 
 
-class _SinkFile:
+class SinkFile:
     """The minimal non-seekable file object zipfile needs for streaming."""
 
     def __init__(self, sink: ByteSink):
