@@ -318,6 +318,22 @@ def test_goal_square_five_draws_beats_the_two_frame_bound():
 
 
 @pytest.mark.stress
+def test_square_occluded_pixels_with_fusion():
+    """Occluded pixels of square over 5 draws, accurate preset (neighbour
+    fusion on): measured 1.53 px (2.35 px without fusion; the two-frame
+    peers 5.7-8.6 px; issue 7's goal of 1.0 px is not reached)."""
+    from tvtools.scenes import get_scene
+
+    occ_ee = []
+    for seed in range(5):
+        sc = get_scene("square", seed=seed)
+        unit = 1 / 30
+        res = aei_flow(sc.render(0.0), sc.exposure(0.0, unit), sc.render(unit), preset="accurate")
+        occ_ee.append(summary(res.forward, sc.flow(0.0, unit), sc.occlusion(0.0, unit).mask)[1])
+    assert np.mean(occ_ee) < 1.8, occ_ee
+
+
+@pytest.mark.stress
 def test_goal_large_motion_translate():
     """translate (30 px per long exposure, occlusion): the two-frame peers
     miss the object (about 3.6 px); the long exposure keeps us near 1 px."""

@@ -661,6 +661,28 @@ def median_filter(u, radius, out):
 
 # -- AEI: exact data term of s on a grid (the s search) -------------------------
 
+@njit(cache=True, inline="always")
+def _path_cum(img, c, r, vx, vy, tau, nk, spacing, f, e):
+    """Along the path (c, r) + t (vx, vy), t in [tau, tau + 1]: f[j] = the
+    integral over [tau, tau + j / nk] (trapezoid rule on sub-intervals of at
+    most ``spacing`` px) and e[j] = the image at tau + j / nk, j = 0..nk."""
+    m = max(1, int(math.ceil(math.sqrt(vx * vx + vy * vy) / (nk * spacing))))
+    dt = 1.0 / (nk * m)
+    t = tau
+    prev, _, _ = _sample3(img, c + t * vx, r + t * vy)
+    e[0] = prev
+    f[0] = 0.0
+    acc = 0.0
+    for j in range(1, nk + 1):
+        for q in range(m):
+            t = tau + ((j - 1) * m + q + 1) * dt
+            cur, _, _ = _sample3(img, c + t * vx, r + t * vy)
+            acc += 0.5 * (prev + cur) * dt
+            prev = cur
+        f[j] = acc
+        e[j] = prev
+
+
 @njit(cache=True, parallel=True)
 def aei_s_table(img1, img2, blur, w1x, w1y, w2x, w2y, tau1, tau2, spacing, lam, eps, active, table):
     """``table[r, c, k]`` = |B_pred(s_k) - B|_eps + lam |I1(p1(s_k)) - I2(p2(s_k))|_eps
@@ -680,41 +702,108 @@ def aei_s_table(img1, img2, blur, w1x, w1y, w2x, w2y, tau1, tau2, spacing, lam, 
         e2 = np.empty(nk + 1)
         for k in range(count[tr]):
             for c in range(spans[tr, k, 0], spans[tr, k, 1]):
-                for part in range(2):
-                    if part == 0:
-                        vx = -w1x[r, c]
-                        vy = -w1y[r, c]
-                        tau = tau1
-                        img = img1
-                        f = f1
-                        e = e1
-                    else:
-                        vx = w2x[r, c]
-                        vy = w2y[r, c]
-                        tau = tau2
-                        img = img2
-                        f = f2
-                        e = e2
-                    m = max(1, int(math.ceil(math.sqrt(vx * vx + vy * vy) / (nk * spacing))))
-                    dt = 1.0 / (nk * m)
-                    t = tau
-                    prev, _, _ = _sample3(img, c + t * vx, r + t * vy)
-                    e[0] = prev
-                    f[0] = 0.0
-                    acc = 0.0
-                    for j in range(1, nk + 1):
-                        for q in range(m):
-                            t = tau + ((j - 1) * m + q + 1) * dt
-                            cur, _, _ = _sample3(img, c + t * vx, r + t * vy)
-                            acc += 0.5 * (prev + cur) * dt
-                            prev = cur
-                        f[j] = acc
-                        e[j] = prev
+                _path_cum(img1, c, r, -w1x[r, c], -w1y[r, c], tau1, nk, spacing, f1, e1)
+                _path_cum(img2, c, r, w2x[r, c], w2y[r, c], tau2, nk, spacing, f2, e2)
                 b = blur[r, c]
                 for j in range(nk + 1):
                     z1 = f1[j] + f2[nk - j] - b
                     z2 = e1[j] - e2[nk - j]
                     table[r, c, j] = math.sqrt(z1 * z1 + eps2) + lam * math.sqrt(z2 * z2 + eps2)
+
+
+@njit(cache=True, inline="always")
+def _best_s(img1, img2, b, r, c, ax, ay, bx, by, tau1, tau2, spacing, lam, eps2, nk, cap, f1, e1, f2, e2):
+    """(min over k, argmin k) of the exact data term at s_k = k / nk (one
+    column of :func:`aei_s_table`, with Eq. 11's term capped at ``cap``) for
+    the paths w1 = (ax, ay), w2 = (bx, by)."""
+    _path_cum(img1, c, r, -ax, -ay, tau1, nk, spacing, f1, e1)
+    _path_cum(img2, c, r, bx, by, tau2, nk, spacing, f2, e2)
+    best = 1e300
+    kbest = 0
+    for j in range(nk + 1):
+        z1 = f1[j] + f2[nk - j] - b
+        z2 = e1[j] - e2[nk - j]
+        v = math.sqrt(z1 * z1 + eps2) + lam * min(math.sqrt(z2 * z2 + eps2), cap)
+        if v < best:
+            best = v
+            kbest = j
+    return best, kbest
+
+
+@njit(cache=True, parallel=True)
+def aei_fuse(img1, img2, blur, w1x, w1y, w2x, w2y, s, rows, cols, radii, tau1, tau2, spacing, lam, eps, nk,
+             ratio, floor, cap, out):
+    """Neighbour fusion of the paths at the listed pixels (rows[i], cols[i]):
+    for each offset d = (+-R, 0), (0, +-R), R in ``radii`` (clamped to the
+    image), the candidates (w1(x + d), w2(x)), (w1(x), w2(x + d)) and
+    (w1(x + d), w2(x + d)) are scored by the exact data term at their best
+    s_k = k / nk (Eq. 10 + lam Eq. 11, as :func:`aei_s_table`); the best one
+    replaces the pixel's (w1, w2, s) if it is below ``ratio`` times the
+    pixel's own best score and that is above ``floor``. Reads the input fields only; ``out`` (5, n) gets
+    w1x, w1y, w2x, w2y, s per listed pixel (unchanged ones copied). Moves
+    an occlusion boundary of w1 or w2 onto the place the long exposure
+    shows it, a move the descent cannot make (the data term is not convex
+    across a layer boundary)."""
+    h, w = blur.shape
+    n = rows.shape[0]
+    eps2 = eps * eps
+    for i in prange(n):
+        r = rows[i]
+        c = cols[i]
+        f1 = np.empty(nk + 1)
+        e1 = np.empty(nk + 1)
+        f2 = np.empty(nk + 1)
+        e2 = np.empty(nk + 1)
+        ax = w1x[r, c]
+        ay = w1y[r, c]
+        bx = w2x[r, c]
+        by = w2y[r, c]
+        b = blur[r, c]
+        own, _ = _best_s(img1, img2, b, r, c, ax, ay, bx, by, tau1, tau2, spacing, lam, eps2, nk, cap, f1, e1, f2, e2)
+        best = ratio * own if own > floor else -1.0
+        nax, nay, nbx, nby, ns = ax, ay, bx, by, s[r, c]
+        for ri in range(radii.shape[0]):
+            rad = radii[ri]
+            for dirn in range(4):
+                rr = r
+                cc = c
+                if dirn == 0:
+                    cc = min(c + rad, w - 1)
+                elif dirn == 1:
+                    cc = max(c - rad, 0)
+                elif dirn == 2:
+                    rr = min(r + rad, h - 1)
+                else:
+                    rr = max(r - rad, 0)
+                qax = w1x[rr, cc]
+                qay = w1y[rr, cc]
+                qbx = w2x[rr, cc]
+                qby = w2y[rr, cc]
+                d1 = abs(qax - ax) + abs(qay - ay) > 0.25
+                d2 = abs(qbx - bx) + abs(qby - by) > 0.25
+                for kind in range(3):
+                    if kind == 0:
+                        if not d1:
+                            continue
+                        cax, cay, cbx, cby = qax, qay, bx, by
+                    elif kind == 1:
+                        if not d2:
+                            continue
+                        cax, cay, cbx, cby = ax, ay, qbx, qby
+                    else:
+                        if not (d1 and d2):
+                            continue
+                        cax, cay, cbx, cby = qax, qay, qbx, qby
+                    v, kb = _best_s(img1, img2, b, r, c, cax, cay, cbx, cby, tau1, tau2, spacing, lam, eps2, nk,
+                                    cap, f1, e1, f2, e2)
+                    if v < best:
+                        best = v
+                        nax, nay, nbx, nby, ns = cax, cay, cbx, cby, kb / nk
+        out[0, i] = nax
+        out[1, i] = nay
+        out[2, i] = nbx
+        out[3, i] = nby
+        out[4, i] = ns
 
 
 @njit(cache=True, inline="always")

@@ -74,6 +74,25 @@ class Params:
         TV weight exp(-edge |grad I|^edge_power) (edge = 0: plain TV).
     interp : str
         Two-frame warping: ``"cubic"`` (B-spline) or ``"linear"``.
+    fuse : float
+        AEI with the ``search`` s-step: neighbour fusion after every warp
+        (see :func:`tvtools.aeiflow._kernels.aei_fuse`): a pixel near a
+        jump of w1 or w2 takes a neighbour's w1 and/or w2 (offsets
+        ``fuse_radii`` px along the axes) with its best s when that lowers
+        its data score (Eq. 10 + ``fuse_lam`` Eq. 11) below ``fuse`` times
+        its own; 0: off (the ``accurate`` preset fuses; on ``balanced`` it
+        lowers the error over all pixels but not on the occluded ones).
+    fuse_lam : float or None
+        Weight of Eq. 11 in the fusion's score (None: ``lam``).
+    fuse_cap : float
+        Cap on Eq. 11's term in the fusion's score: at a true occlusion Eq. 11
+        compares the occluded and the occluding surface, so uncapped it
+        favours the wrong layer there.
+    fuse_jump : float
+        A jump of w1 or w2 between 4-neighbours larger than this (px) makes
+        the pixels within max(``fuse_radii``) candidates for fusion.
+    fuse_radii : tuple of int
+        Offsets of the fusion's neighbours (px).
     """
 
     alpha: float = 0.01
@@ -101,6 +120,11 @@ class Params:
     edge_power: float = 0.8
     interp: str = "linear"
     median_every: int = 1
+    fuse: float = 0.0
+    fuse_lam: float | None = None
+    fuse_radii: tuple = (2, 6)
+    fuse_cap: float = 1e9
+    fuse_jump: float = 0.25
 
     def replace(self, **changes) -> Params:
         return dataclasses.replace(self, **{k: v for k, v in changes.items() if v is not None})
@@ -133,6 +157,8 @@ class Params:
             raise ValueError(f"median radius must be 0..3, got {self.median}")
         if not self.spacing > 0:
             raise ValueError(f"spacing must be positive, got {self.spacing}")
+        if not 0 <= self.fuse < 1:
+            raise ValueError(f"fuse must be in [0, 1), got {self.fuse}")
         if self.tol < 0 or self.level_tol < 0:
             raise ValueError("tolerances must be >= 0")
 
@@ -143,7 +169,7 @@ AEI_PRESETS = {
     "fast": Params(warps=3, iterations=10, irls=1, spacing=1.5, s_grid=8, tol=0.02, level_tol=0.01, tile_tol=0.01),
     "balanced": Params(warps=5, iterations=10, irls=1, s_grid=8, tol=0.005, level_tol=0.003, tile_tol=0.003),
     "accurate": Params(warps=10, iterations=20, irls=4, spacing=0.5, tol=0.0005, level_tol=0.0005,
-                       tile_tol=2e-4),
+                       tile_tol=2e-4, fuse=0.8, fuse_cap=0.02),
     "paper": Params(levels=5, warps=10, iterations=10, tol=0.0, level_tol=0.0, tile_tol=-1.0, s_step="descent"),
 }
 

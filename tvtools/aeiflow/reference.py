@@ -335,3 +335,52 @@ def aei_inner_s_search(table, us, vs, p1, p2, inv_c, theta, tau, n_iter, tol, ti
             break
     active[...] = 1
     return it, it * active.size
+
+
+def _path_cum(img, c, r, vx, vy, tau, nk, spacing):
+    """One pixel's ``path_table``: (f, e), each (nk + 1,)."""
+    m = max(1, int(np.ceil(np.hypot(vx, vy) / (nk * spacing))))
+    t = tau + np.arange(nk * m + 1) / (nk * m)
+    v = sample3(img, c + t * vx, r + t * vy)[0].astype(np.float64)
+    cum = np.concatenate([[0.0], np.cumsum(0.5 * (v[1:] + v[:-1]) / (nk * m))])
+    return cum[::m], v[::m]
+
+
+def best_s(img1, img2, b, r, c, w1, w2, tau1, tau2, spacing, lam, eps, nk, cap):
+    """Reference of ``_kernels._best_s``: (min, argmin k) of the exact data term
+    (Eq. 11's term capped at ``cap``) over s_k = k / nk."""
+    f1, e1 = _path_cum(img1, c, r, -w1[0], -w1[1], tau1, nk, spacing)
+    f2, e2 = _path_cum(img2, c, r, w2[0], w2[1], tau2, nk, spacing)
+    z1 = f1 + f2[::-1] - b
+    z2 = e1 - e2[::-1]
+    v = np.sqrt(z1 * z1 + eps * eps) + lam * np.minimum(np.sqrt(z2 * z2 + eps * eps), cap)
+    k = int(np.argmin(v))
+    return float(v[k]), k
+
+
+def aei_fuse(img1, img2, blur, w1x, w1y, w2x, w2y, s, rows, cols, radii, tau1, tau2, spacing, lam, eps, nk,
+             ratio, floor, cap, out):
+    """Reference of ``_kernels.aei_fuse``."""
+    h, w = blur.shape
+    for i, (r, c) in enumerate(zip(rows, cols, strict=True)):
+        own1 = (float(w1x[r, c]), float(w1y[r, c]))
+        own2 = (float(w2x[r, c]), float(w2y[r, c]))
+        args = (tau1, tau2, spacing, lam, eps, nk, cap)
+        own, _ = best_s(img1, img2, float(blur[r, c]), r, c, own1, own2, *args)
+        best = ratio * own if own > floor else -1.0
+        res = (*own1, *own2, float(s[r, c]))
+        for rad in radii:
+            for rr, cc in ((r, min(c + rad, w - 1)), (r, max(c - rad, 0)), (min(r + rad, h - 1), c),
+                           (max(r - rad, 0), c)):
+                q1 = (float(w1x[rr, cc]), float(w1y[rr, cc]))
+                q2 = (float(w2x[rr, cc]), float(w2y[rr, cc]))
+                d1 = abs(q1[0] - own1[0]) + abs(q1[1] - own1[1]) > 0.25
+                d2 = abs(q2[0] - own2[0]) + abs(q2[1] - own2[1]) > 0.25
+                for ok, a, b in ((d1, q1, own2), (d2, own1, q2), (d1 and d2, q1, q2)):
+                    if not ok:
+                        continue
+                    v, k = best_s(img1, img2, float(blur[r, c]), r, c, a, b, *args)
+                    if v < best:
+                        best = v
+                        res = (*a, *b, k / nk)
+        out[:, i] = res

@@ -46,6 +46,7 @@ class LevelStats:
     visited: int = 0
     possible: int = 0
     seconds: float = 0.0
+    fused: int = 0
 
     @property
     def visited_fraction(self) -> float:
@@ -202,6 +203,47 @@ class AEIState:
         return self.w1x, self.w1y, self.w2x, self.w2y, self.s
 
 
+def _near_boundary(st: AEIState, active, radius: int, jump_px: float = 0.25) -> np.ndarray:
+    """Pixels of the active tiles within ``radius`` px of a jump of w1 or w2
+    (more than ``jump_px`` between 4-neighbours)."""
+    from scipy.ndimage import maximum_filter
+
+    h, w = st.s.shape
+    jump = np.zeros((h, w), bool)
+    for a in (st.w1x, st.w1y, st.w2x, st.w2y):
+        dx = np.abs(np.diff(a, axis=1)) > jump_px
+        dy = np.abs(np.diff(a, axis=0)) > jump_px
+        jump[:, 1:] |= dx
+        jump[:, :-1] |= dx
+        jump[1:, :] |= dy
+        jump[:-1, :] |= dy
+    near = maximum_filter(jump, size=2 * radius + 1)
+    px = np.repeat(np.repeat(active.astype(bool), TILE, 0), TILE, 1)[:h, :w]
+    return near & px
+
+
+def _fuse(K, img1, img2, blur, st: AEIState, v, active, tau1, tau2, p: Params) -> int:
+    """Neighbour fusion (:func:`~tvtools.aeiflow._kernels.aei_fuse`) at the
+    pixels of the active tiles near a jump of w1 or w2; the state and the
+    pointwise variables ``v`` take the result. Returns the number of pixels changed."""
+    radii = np.asarray(p.fuse_radii, np.int64)
+    rows, cols = np.nonzero(_near_boundary(st, active, int(radii.max()), p.fuse_jump))
+    if rows.size == 0:
+        return 0
+    out = np.empty((5, rows.size), np.float32)
+    lam = p.lam if p.fuse_lam is None else p.fuse_lam
+    K.aei_fuse(img1, img2, blur, st.w1x, st.w1y, st.w2x, st.w2y, st.s, rows.astype(np.int64), cols.astype(np.int64),
+               radii, tau1, tau2, p.spacing, lam, p.eps, p.s_grid, p.fuse, 0.002, p.fuse_cap, out)
+    fields = st.arrays()
+    changed = np.zeros(rows.size, bool)
+    for k in range(5):
+        changed |= out[k] != fields[k][rows, cols]
+    for k in range(5):
+        fields[k][rows, cols] = out[k]
+        v[k][rows, cols] = out[k]
+    return int(changed.sum())
+
+
 def solve_aei(i1: np.ndarray, blur: np.ndarray, i2: np.ndarray, tau1: float, tau2: float, p: Params,
               kernels: str = "numba") -> tuple[AEIState, SolveInfo]:
     """w1, w2 (px per long exposure, in the long image's frame) and s in [0, 1].
@@ -263,6 +305,8 @@ def solve_aei(i1: np.ndarray, blur: np.ndarray, i2: np.ndarray, tau1: float, tau
             else:
                 it3, vis3 = K.aei_inner_s(coef, st.w1x, st.w1y, st.w2x, st.w2y, st.s, vs, *ds, p.lam, inv_cs,
                                           theta_s, p.tau, p.eps, p.irls, p.iterations, p.tol, p.tile_tol, a3, gs)
+            if search and p.fuse > 0:
+                stats.fused += _fuse(K, img1, img2, bl, st, (v1x, v1y, v2x, v2y, vs), active, tau1, tau2, p)
             stats.iterations += it1 + it2 + it3
             stats.visited += vis1 + vis2 + vis3
             stats.possible += (it1 + it2 + it3) * active.size
