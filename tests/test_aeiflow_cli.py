@@ -268,3 +268,18 @@ def test_example_script_runs(tmp_path, tv):
     assert (out / "flow_00.forward.flo").exists() and (out / "slowmo.mp4").stat().st_size > 0
     _, frames, _ = read_all(str(out / "slowmo.tvf"))
     assert frames.shape[0] == 4
+
+
+def test_tvl1_stream_to_one_npz(tmp_path, tv):
+    """--mode tvl1 on a stream of N frames writes the N - 1 flows stacked in one .npz (this crashed with a
+    KeyError once: two-frame flows carry no parameters); the grating moves 2 px per frame (100 px/s, 50 fps)."""
+    cap = run([tv("tv-capture"), "--scene", "grating", "--size", "64x24", "--fps", "50", "--exposure", "0.1ms",
+               "--dtype", "float32", "--frames", "4"])
+    assert cap.returncode == 0, cap.stderr
+    r = run(aeiflow() + ["--mode", "tvl1", "-", "--preset", "fast", "-o", str(tmp_path / "f.npz")], input=cap.stdout)
+    assert r.returncode == 0, r.stderr
+    z = np.load(tmp_path / "f.npz")
+    assert z["forward"].shape == (3, 24, 64, 2) and "params" not in z.files
+    inner = z["forward"][:, 4:-4, 8:-8]
+    assert np.abs(np.median(inner[..., 0], axis=(1, 2)) - 2.0).max() < 0.3  # fast preset, a 1-D pattern
+    assert np.abs(np.median(inner[..., 1])) < 0.1

@@ -111,6 +111,28 @@ def test_replay_refuses_a_program_that_cuts_subframes(tmp_path):
         frames_of(cam, 2)
 
 
+def test_cli_replay_source_fps_retimes_the_recording(tv, tmp_path):
+    """--source-fps is the recording's real rate, --fps the slower camera's: a clip stored at 30 fps but
+    captured at 600 becomes a 300 fps box camera summing pairs of sub-frames (reference: numpy)."""
+    from tvtools.frames import Frame, FrameMeta, StreamHeader, open_writer
+
+    rng = np.random.default_rng(3)
+    data = rng.uniform(0.1, 0.4, (12, 4, 6)).astype(np.float32)
+    rec = tmp_path / "stored30.tvf"
+    with open_writer(rec, StreamHeader.for_array(data[0], fps=30.0)) as w:
+        for i, d in enumerate(data):
+            w.write(Frame(d, FrameMeta.regular(i, 30.0)))
+    out = tmp_path / "cam300.tvf"
+    r = run([tv("tv-capture"), "--driver", "replay", "--source", str(rec), "--source-fps", "600", "--fps", "300",
+             "--exposure", f"{2 / 600}", "--dtype", "float32", "-o", str(out)])
+    assert r.returncode == 0, r.stderr
+    h, frames, ms = read_all(out)
+    assert h.fps == 300.0 and len(frames) == 6
+    np.testing.assert_allclose([m.t_start for m in ms], np.arange(6) / 300, atol=1e-12)
+    np.testing.assert_allclose([m.t_end - m.t_start for m in ms], 2 / 600, atol=1e-12)
+    np.testing.assert_allclose(frames, data.reshape(6, 2, 4, 6).mean(axis=1), atol=1e-6)
+
+
 def test_sensor_noise_saturation_quantisation():
     s = Sensor(dtype="uint16", read_noise=0.01, seed=1)
     out = s.capture(np.full((200, 200), 0.5)).astype(float) / 65535

@@ -192,7 +192,9 @@ def run_convert(o: Options) -> None:
 @click.option("--demosaic", is_flag=True, help="Bilinear demosaic of Bayer frames into RGB.")
 @click.option("--dtype", type=click.Choice(DTYPES), default=None, help="Output sample type.")
 @click.option("--scale", type=click.Choice(["range", "none"]), default="range", show_default=True,
-              help="range: map [black, white] onto the output type's range (float: 0..1); none: keep code values.")
+              help="range: when the sample type changes or --gamma is given, map [black, white] onto the output "
+                   "type's range (float: 0..1); otherwise, and with none, code values are kept (the header's "
+                   "levels say what they mean).")
 @click.option("--gamma", default=None, metavar="srgb|G", help="Encode for display: sRGB curve or power 1/G.")
 @click.option("--fps", type=float, default=None, help="Re-time: the stream plays as if captured at this rate.")
 @click.option("--exposure", default=None, metavar="DURATION", help="Set every frame's exposure (e.g. 1.9ms).")

@@ -48,11 +48,15 @@ class TimingSummary:
         self.exposures: dict[float, int] = {}
         self.gains: set[float] = set()
         self.vmin, self.vmax, self.vsum, self.vcount = math.inf, -math.inf, 0.0, 0
+        self.nonfinite, self.nonfinite_frames = 0, 0  # NaN/Inf samples kept (--nonfinite keep), excluded
         self._last_end: dict[int, float] = {}
         self._last_start: dict[int, float] = {}
 
-    def add(self, meta, stats) -> None:
+    def add(self, meta, stats, nonfinite: int = 0) -> None:
         self.n += 1
+        if nonfinite:
+            self.nonfinite += nonfinite
+            self.nonfinite_frames += 1
         if self.first_start is None:
             self.first_start = meta.t_start
         self.last_start = meta.t_start
@@ -97,6 +101,8 @@ class TimingSummary:
         d["gains"] = sorted(self.gains) if len(self.gains) < 16 else "many"
         if self.vcount:
             d["values"] = {"min": self.vmin, "max": self.vmax, "mean": self.vsum / self.vcount}
+        if self.nonfinite:
+            d.setdefault("values", {}).update(nonfinite=self.nonfinite, nonfinite_frames=self.nonfinite_frames)
         return d
 
 
@@ -114,11 +120,13 @@ def _ms(t: float) -> str:
     return f"{t * 1e3:.4g} ms"
 
 
-def _frame_line(meta, stats) -> str:
+def _frame_line(meta, stats, nonfinite: int = 0) -> str:
     s = f"{meta.index:8d}  t={meta.t_start:.9f}..{meta.t_end:.9f} s  exp={_ms(meta.exposure)}  "
     s += f"gain={meta.gain:g}  cam={meta.camera_id}"
     if stats is not None:
         s += f"  min={stats[0]:g} mean={stats[2]:.6g} max={stats[1]:g}"
+    if nonfinite:
+        s += f"  nonfinite={nonfinite}"
     if meta.tags:
         s += "  tags=" + json.dumps(meta.tags, separators=(",", ":"), sort_keys=True)
     return s
@@ -164,7 +172,11 @@ def summary_lines(d: dict) -> list[str]:
     lines.append("gains:     " + (", ".join(f"{g:g}" for g in d["gains"]) if isinstance(d["gains"], list) else "many"))
     if "values" in d:
         v = d["values"]
-        lines.append(f"values:    min {v['min']:g}, mean {v['mean']:.6g}, max {v['max']:g}")
+        line = f"values:    min {v['min']:g}, mean {v['mean']:.6g}, max {v['max']:g}" if "min" in v else "values:   "
+        if v.get("nonfinite"):
+            line += (f"{';' if 'min' in v else ''} {v['nonfinite']} NaN/Inf samples in {v['nonfinite_frames']} "
+                     "frame(s), excluded from the statistics")
+        lines.append(line)
     return lines
 
 
@@ -182,15 +194,18 @@ def run_info(o: Options) -> None:
         try:
             while (f := r.read(out=buf)) is not None:
                 stats = frame_stats(f.data) if o.stats else None
-                summary.add(f.meta, stats)
+                bad = f.data.size - stats[3] if stats is not None and f.data.dtype.kind == "f" else 0
+                summary.add(f.meta, stats, bad)
                 if o.frames:
                     if o.as_json:
                         d = f.meta.to_dict()
                         if stats:
                             d.update(min=stats[0], max=stats[1], mean=stats[2])
+                        if bad:
+                            d["nonfinite"] = bad
                         frames_json.append(d)
                     else:
-                        out.write(_frame_line(f.meta, stats) + "\n")
+                        out.write(_frame_line(f.meta, stats, bad) + "\n")
                         out.flush()
         finally:
             # A truncated or corrupt stream still gets the summary of what arrived.

@@ -16,6 +16,7 @@ from dataclasses import dataclass, field
 import click
 
 from tvtools.cli.common import common_options, entry_point, log, output_stream, warn
+from tvtools.cli.progress import Progress
 from tvtools.frames.errors import UserError
 
 EXAMPLES = """\b
@@ -317,7 +318,8 @@ def save_collected(o: Options, collected: list) -> None:
         return
     keys = [k for k in collected[0] if k != "params" and all(k in c for c in collected)]
     out = {k: np.stack([c[k] for c in collected]) for k in keys}
-    out["params"] = collected[0]["params"]
+    if "params" in collected[0]:  # AEI fields carry their parameters; two-frame flows have none
+        out["params"] = collected[0]["params"]
     try:
         np.savez(o.output, **out)
     except OSError as exc:
@@ -372,13 +374,26 @@ def run_aei(o: Options) -> None:
     collected: list = []
     try:
         last = None
-        for t in triples:
-            res = solve_triple(t, o)
-            _finish_triple(t, res, o, sink, collected, single)
-            last = (t, res)
-        if sink is not None and last is not None and o.interpolate:
+        error = None
+        with Progress(None, label="triples", quiet=o.quiet or single) as prog:
+            while True:
+                try:
+                    t = next(triples)
+                    res = solve_triple(t, o)
+                except StopIteration:
+                    break
+                except UserError as exc:  # the input went bad: the good triples' output is finished first
+                    error = exc
+                    break
+                _finish_triple(t, res, o, sink, collected, single)
+                last = (t, res)
+                prog.update()
+        if sink is not None and last is not None and o.interpolate and error is None:
             _interpolate(*last, o, sink, [(1.0 + last[1].tau2, 1.0)])  # the last triple ends on its I2
-        save_collected(o, collected)
+        if error is None or collected:  # the fields of the good triples are kept too
+            save_collected(o, collected)
+        if error is not None:
+            raise error
     except BaseException as exc:
         if sink is not None:
             sink.close(exc)
@@ -443,13 +458,16 @@ def run_tvl1(o: Options) -> None:
         single = False
     collected: list = []
     n = 0
-    for k, a, b in pairs:
-        t0 = time.perf_counter()
-        flow, info = tvl1_flow(a.data, b.data, preset=o.preset, threads=o.threads, return_info=True,
-                               **{key: v for key, v in o.solver.items() if key not in ("beta", "lam", "s_step")})
-        log(f"pair {k}: {time.perf_counter() - t0:.2f} s, {100 * info.visited_fraction:.0f}% of tile-iterations visited")
-        emit_fields(k, single, {"flow": flow, "forward": flow}, {"forward": flow}, o, collected)
-        n += 1
+    with Progress(None, label="pairs", quiet=o.quiet or single) as prog:
+        for k, a, b in pairs:
+            t0 = time.perf_counter()
+            flow, info = tvl1_flow(a.data, b.data, preset=o.preset, threads=o.threads, return_info=True,
+                                   **{key: v for key, v in o.solver.items() if key not in ("beta", "lam", "s_step")})
+            log(f"pair {k}: {time.perf_counter() - t0:.2f} s, "
+                f"{100 * info.visited_fraction:.0f}% of tile-iterations visited")
+            emit_fields(k, single, {"flow": flow, "forward": flow}, {"forward": flow}, o, collected)
+            n += 1
+            prog.update()
     if n == 0:
         raise UserError(f"{o.inputs[0]}: needs at least two frames")
     save_collected(o, collected)

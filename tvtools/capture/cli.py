@@ -16,7 +16,7 @@ from typing import Any
 
 import click
 
-from tvtools.cli.common import common_options, entry_point, log, output_stream, parse_duration
+from tvtools.cli.common import StopAtError, common_options, entry_point, log, output_stream, parse_duration, warn
 from tvtools.cli.progress import Progress
 from tvtools.frames.errors import UserError
 
@@ -163,7 +163,12 @@ def make_program(t: Take):
 
 
 def open_take_camera(t: Take):
+    """``(camera, source)``: the configured camera, and the replay driver's
+    recording read through :class:`StopAtError` (None for other drivers):
+    a recording that goes bad ends like a clean one, so every frame its good
+    sub-frames complete is written, and ``source.raise_error()`` reports it."""
     from tvtools.drivers import open_camera
+    from tvtools.frames import open_reader
     from tvtools.frames.ops import parse_crop
 
     settings: dict[str, Any] = {}
@@ -200,7 +205,7 @@ def open_take_camera(t: Take):
     elif t.driver == "replay":
         if not t.source:
             raise UserError("the replay driver needs --source (a high-speed recording)")
-        options.update(source=t.source, fps=t.source_fps, read_noise=t.read_noise, full_well=t.full_well,
+        options.update(source=t.source, source_fps=t.source_fps, read_noise=t.read_noise, full_well=t.full_well,
                        noise_seed=t.noise_seed)
     elif t.driver == "ffmpeg":
         if not t.device:
@@ -215,18 +220,26 @@ def open_take_camera(t: Take):
         raise UserError(f"--param sets scene parameters; the {t.driver} driver has no scene")
     if t.frames is None and t.duration is None and t.driver == "sim":
         raise UserError("give --frames N or --duration D (a synthetic camera never ends)")
-    return open_camera(t.driver, settings=settings, **options)
+    source = None
+    if t.driver == "replay":
+        source = options["reader"] = StopAtError(open_reader(t.source))
+    try:
+        return open_camera(t.driver, settings=settings, **options), source
+    except BaseException:
+        if source is not None:
+            source.close()
+        raise
 
 
 def run_take(t: Take, quiet: bool) -> int:
     """Capture one take; returns the number of frames written."""
-    cam = open_take_camera(t)
+    cam, source = open_take_camera(t)
     try:
         header = cam.start()
         params = {k: v for k, v in vars(t).items() if v not in (None, False, {}, "-") and k != "name"}
         header = header.with_history("tv-capture", params)
         if t.split:
-            n = _run_split(cam, header, t, quiet)
+            n = _run_split(cam, header, t, quiet, source)
         else:
             n = 0
             with output_stream(t.output, header, format=t.format) as w, Progress(t.frames, quiet=quiet) as prog:
@@ -234,14 +247,18 @@ def run_take(t: Take, quiet: bool) -> int:
                     w.write(f)
                     n += 1
                     prog.update()
+                if source is not None:
+                    source.raise_error()
     finally:
         cam.stop()
+    if n == 0 and source is not None:
+        warn("the recording ends before the program's first frame is complete: no frames")
     if cam.dropped:
         log(f"{cam.dropped} frames were dropped by the camera (see the frames' 'dropped' tags)")
     return n
 
 
-def _run_split(cam, header, t: Take, quiet: bool) -> int:
+def _run_split(cam, header, t: Take, quiet: bool, source=None) -> int:
     """One output stream per camera id: OUT must hold %d."""
     import contextlib
 
@@ -260,6 +277,8 @@ def _run_split(cam, header, t: Take, quiet: bool) -> int:
             writers[cid].write(f)
             n += 1
             prog.update()
+        if source is not None:
+            source.raise_error()
     return n
 
 

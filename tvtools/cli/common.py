@@ -175,6 +175,49 @@ def output_stream(dest, header, format: str | None = None, **options):
         writer.close()
 
 
+class StopAtError:
+    """A frame reader whose first user error (a truncated or corrupt
+    stream, a refused NaN frame, times out of order...) ends its frames
+    the way a clean end would; :meth:`raise_error` raises it afterwards.
+
+    A tool that holds a window of frames (a kernel, a DFT window, a
+    frame time of N cameras) reads through it, finishes every output the
+    good frames determine, then calls ``raise_error()``: the output of a
+    stream that goes bad after N frames is the output of those N frames,
+    followed by the error (exit 2, no end record). Everything else
+    (``header``, ``n_frames``, ``close``...) is the wrapped reader's."""
+
+    def __init__(self, reader):
+        self._reader = reader
+        self.error: UserError | None = None
+
+    def read(self, out=None):
+        if self.error is not None:
+            return None
+        try:
+            return self._reader.read(out=out)
+        except UserError as exc:
+            self.error = exc
+            return None
+
+    def __iter__(self):
+        while (f := self.read()) is not None:
+            yield f
+
+    def raise_error(self) -> None:
+        if self.error is not None:
+            raise self.error
+
+    def __getattr__(self, name):
+        return getattr(self._reader, name)
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self._reader.close()
+
+
 def stdout_is_terminal_for_frames(dest) -> None:
     """Refuse to spray binary frames onto a terminal."""
     if dest in (None, "-") and sys.stdout.isatty():

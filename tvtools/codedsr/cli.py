@@ -25,6 +25,7 @@ from dataclasses import dataclass
 import click
 
 from tvtools.cli.common import (
+    StopAtError,
     common_options,
     entry_point,
     log,
@@ -263,9 +264,14 @@ def run_simulate(o: SimOptions) -> None:
     codes = resolve_codes(o.codes, n=o.cameras) if o.codes else None
     if not o.split:
         stdout_is_terminal_for_frames(o.output)
+    from tvtools.frames import open_reader
+
+    # a recording that goes bad ends like a clean one: every frame time its good sub-frames complete is
+    # written, then the error is reported
+    source = StopAtError(open_reader(o.input, format=o.input_format))
     cam, info = open_simulation(o.input, codes=codes, program=o.program, cameras=o.cameras, sigma=o.sigma,
                                 photons=o.photons, seed=o.seed, source_fps=o.source_fps, trigger_gap=o.trigger_gap,
-                                dtype=o.dtype, saturate=o.saturate, frames=o.frames, source_format=o.input_format)
+                                dtype=o.dtype, saturate=o.saturate, frames=o.frames, reader=source)
     try:
         header = cam.start()
         params = {k: v for k, v in vars(o).items() if v not in (None, False, "-") and k != "quiet"}
@@ -291,6 +297,7 @@ def run_simulate(o: SimOptions) -> None:
                 writers[key].write(f)
                 n += 1
                 prog.update()
+            source.raise_error()
     finally:
         cam.stop()
     if n == 0:

@@ -201,7 +201,7 @@ def open_simulation(source="-", *, codes: list[str] | None = None, program: str 
         settings: dict[str, Any] = {"program": prog, "dtype": dtype}
         if frames is not None:
             settings["frames"] = int(frames)
-        cam = open_camera("replay", settings=settings, source=source, reader=reader, fps=source_fps,
+        cam = open_camera("replay", settings=settings, source=source, reader=reader, source_fps=source_fps,
                           read_noise=sigma / u_scale, full_well=None if photons is None else photons * u_scale,
                           noise_seed=seed, reference_exposure=t_ref, saturate=saturate)
     except BaseException:

@@ -48,17 +48,18 @@ class _Pending:
 class ReplayCamera(Camera):
     """Options: ``source`` (any readable input, a path or ``-``),
     ``source_format``, ``read_noise``, ``full_well``, ``noise_seed``,
-    ``reference_exposure``, ``fps`` (re-time the recording: its real capture
-    rate, e.g. 600 for a clip stored at 29.97 fps)."""
+    ``reference_exposure``, ``source_fps`` (re-time the recording: its real
+    capture rate, e.g. 600 for a clip stored at 29.97 fps; not ``fps``, which
+    is the camera's own frame-rate setting)."""
 
     name = "replay"
     programs = ("continuous", "alternate", "coded", "point", "box")
 
     def __init__(self, source="-", source_format: str | None = None, read_noise: float = 0.0,
                  full_well: float | None = None, noise_seed: int = 0, reference_exposure: float | None = None,
-                 fps: float | None = None, saturate: bool = True, reader=None):
+                 source_fps: float | None = None, saturate: bool = True, reader=None):
         super().__init__()
-        self.source, self.source_format, self.source_fps = source, source_format, fps
+        self.source, self.source_format, self.source_fps = source, source_format, source_fps
         self.sensor_opts = dict(read_noise=read_noise, full_well=full_well, seed=noise_seed, saturate=saturate)
         self.reference_exposure = reference_exposure
         self._reader = reader

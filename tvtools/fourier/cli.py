@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 import click
 
 from tvtools.cli.common import (
+    StopAtError,
     common_options,
     entry_point,
     input_option,
@@ -162,7 +163,8 @@ def run_fourier(o: Options) -> None:
     if W < 2:
         raise UserError(f"--window must be at least 2, got {W}")
     taper_weights(o.taper, W)  # validates the name
-    with open_reader(o.input, format=o.input_format, nonfinite=o.nonfinite) as r:
+    with open_reader(o.input, format=o.input_format, nonfinite=o.nonfinite) as raw:
+        r = StopAtError(raw)  # a stream error ends the input: the windows of the good frames come first
         h = r.header
         fs = o.fps or h.fps
         ratio = (h.fps / o.fps) if (o.fps and h.fps) else None
@@ -369,21 +371,25 @@ def run_fourier(o: Options) -> None:
                 w = stack.enter_context(output_stream(o.output, out_header, format=o.format))
             prog = stack.enter_context(Progress(r.n_frames, quiet=o.quiet))
             eof = False
+            interrupted = None
             try:
                 while not eof:
-                    while sd.pending < sd.capacity:
-                        f = r.read(out=sd.slot())
-                        if f is None:
-                            eof = True
-                            break
-                        metas[state["n_real"]] = f.meta
-                        gains_seen.add(f.meta.gain)
-                        if edit_input and state["n_real"] == 0 and pad:
-                            sd.push(np.repeat(f.data[None], pad, axis=0))  # copies of the first frame before it
-                            sd.slot()[...] = f.data
-                        sd.commit()
-                        state["n_real"] += 1
-                        prog.update()
+                    try:
+                        while sd.pending < sd.capacity:
+                            f = r.read(out=sd.slot())
+                            if f is None:
+                                eof = True
+                                break
+                            metas[state["n_real"]] = f.meta
+                            gains_seen.add(f.meta.gain)
+                            if edit_input and state["n_real"] == 0 and pad:
+                                sd.push(np.repeat(f.data[None], pad, axis=0))  # copies of the first frame before it
+                                sd.slot()[...] = f.data
+                            sd.commit()
+                            state["n_real"] += 1
+                            prog.update()
+                    except KeyboardInterrupt as exc:  # Ctrl-C: transform the frames read so far, then stop
+                        interrupted, eof = exc, True
                     if auto and not state.get("auto_done"):
                         k = min(sd.count, sd.capacity)
                         if k >= 2:
@@ -403,6 +409,9 @@ def run_fourier(o: Options) -> None:
                             sd.push(np.repeat(last[None], k, axis=0))
                             q -= k
                     step(w, eof)
+                r.raise_error()
+                if interrupted is not None:
+                    raise interrupted
             finally:
                 if sink.arrays is not None:
                     for k, v in sink.lists.items():

@@ -118,6 +118,9 @@ def sniff(prefix: bytes, path: str | None) -> str:
         raise FormatError(f"{path or 'stdin'}: is a Middlebury .flo flow field, not a frame stream")
     if not prefix:
         raise FormatError(f"{path or 'stdin'}: input is empty")
+    if ext in (".tvf", ".y4m"):  # named as ours, but without the magic: not a video for ffmpeg to guess at
+        what = "a tvtools stream" if ext == ".tvf" else "a YUV4MPEG2 stream"
+        raise FormatError(f"{path}: not {what} (bad magic bytes {prefix[:8]!r})")
     # Anything else: let ffmpeg try (it reads hundreds of containers).
     return "video"
 

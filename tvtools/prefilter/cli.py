@@ -18,6 +18,7 @@ from fractions import Fraction
 import click
 
 from tvtools.cli.common import (
+    StopAtError,
     common_options,
     entry_point,
     input_option,
@@ -136,7 +137,8 @@ def run_prefilter(o: Options) -> None:
     # the main thread reads the input while the kernels run: by default they get the other cores
     threads = o.threads or max(1, (os.cpu_count() or 2) - 1)
     numba.set_num_threads(max(1, min(threads, numba.config.NUMBA_NUM_THREADS)))
-    with open_reader(o.input, format=o.input_format) as r:
+    with open_reader(o.input, format=o.input_format) as raw:
+        r = StopAtError(raw)  # a stream error ends the input: the outputs of the good frames come first
         h = r.header
         black = load_black_frame(o.black_frame, h.shape) if o.black_frame else None
         pf = Prefilter(h, o.rate, o.kernel, display=o.display, phase=o.phase, origin=o.origin, dtype=o.dtype,
@@ -166,6 +168,7 @@ def run_prefilter(o: Options) -> None:
                     prog.update()
                 for out in pf.finish():
                     w.write(out)
+                r.raise_error()
             except UserError:
                 for out in pf.drain():  # frames already computed reach downstream before the error
                     w.write(out)
