@@ -6,7 +6,11 @@ sinusoid moving 7.3 px per frame, 16 distinct frames cycled: scene rendering
 is far slower than the filter, so it cannot feed a throughput test), output
 60 frames/s with the Mitchell-Netravali kernel (4 output periods, ~33 taps).
 
-Rows (input frames/s; ratios in the last column):
+Rows (input frames/s; CPU ms per input frame of the process doing the work,
+user + system over all its threads, from wait4's rusage for a child and
+process_time in-process: the machine is shared, and CPU time says what the
+work costs when wall-clock says mostly how loaded the machine was; ratios in
+the last columns; the load average printed before and after):
 
 * raw pipe: a writer process os.write()s the frame bytes into a 1 MiB pipe,
   a reader readinto()s them (what ``cat`` does): the ceiling of any tool
@@ -20,7 +24,11 @@ Rows (input frames/s; ratios in the last column):
   the null muxer (ffmpeg mixes at every input frame, then drops 7 of 8).
 * kernel through the Python API, no pipe: ``Prefilter.push`` with frames
   copied in, and with each frame already in the ring slot (what the CLI's
-  ``read(out=input_buffer())`` achieves).
+  ``read(out=input_buffer())`` achieves), on one Numba thread and on two,
+  each in a fresh process (Numba fixes its vector width when it loads).
+* with 512-bit vectors (``tvtools.prefilter.vectors``, what tv-prefilter
+  does by default on AVX-512 hosts) and, in the same run, without them
+  (``TVTOOLS_WIDE_VECTORS=0``: the 256-bit build LLVM picks by default).
 
 Then the time to the first output frame (process start to first frame on
 stdout; Numba cache warm and cold), the static-tile skip on the
@@ -102,14 +110,24 @@ def writer(fmt, n, w, h):
                              "--size", f"{w}x{h}"], stdout=subprocess.PIPE)
 
 
-def bench_raw_pipe(n, w, h) -> float:
+def _wait_cpu(p: subprocess.Popen) -> float:
+    """Wait for a child; its CPU seconds (user + system, all its threads) from wait4's rusage."""
+    _, status, ru = os.wait4(p.pid, 0)
+    p.returncode = os.waitstatus_to_exitcode(status)
+    return ru.ru_utime + ru.ru_stime
+
+
+def bench_raw_pipe(n, w, h) -> tuple[float, float]:
+    """(input frames/s, the reader's CPU ms per frame)."""
     wp = writer("raw", n, w, h)
-    r = subprocess.run([sys.executable, ME, "--role", "read", "--size", f"{w}x{h}"], stdin=wp.stdout,
-                       capture_output=True, text=True, check=True)
+    r = subprocess.Popen([sys.executable, ME, "--role", "read", "--size", f"{w}x{h}"], stdin=wp.stdout,
+                         stdout=subprocess.PIPE, text=True)
     wp.stdout.close()
+    text = r.stdout.read()
+    cpu = _wait_cpu(r)
     wp.wait()
-    count, elapsed = r.stdout.split()
-    return (int(count) - 1) / float(elapsed)
+    count, elapsed = text.split()
+    return (int(count) - 1) / float(elapsed), 1e3 * cpu / n
 
 
 def tool(name: str) -> list[str]:
@@ -118,22 +136,33 @@ def tool(name: str) -> list[str]:
     return [sys.executable, "-m", module]
 
 
-def bench_prefilter_pipe(n, w, h, extra=()) -> tuple[float, float]:
-    """(steady-state input frames/s from tv-prefilter's summary, wall-clock input frames/s)."""
+def _env(wide: bool) -> dict:
+    """The environment of a child: 512-bit vectors (the default where the CPU has them) or not."""
+    env = {k: v for k, v in os.environ.items() if k not in ("NUMBA_CPU_FEATURES", "TVTOOLS_WIDE_VECTORS")}
+    if not wide:
+        env["TVTOOLS_WIDE_VECTORS"] = "0"
+    return env
+
+
+def bench_prefilter_pipe(n, w, h, extra=(), wide=True) -> tuple[float, float, float, float]:
+    """(steady-state input frames/s and CPU ms per input frame from tv-prefilter's summary (first input
+    frame to the end, all its threads), wall-clock input frames/s, CPU ms per input frame with start-up)."""
     wp = writer("tvf", n, w, h)
     t0 = time.perf_counter()
     with open(os.devnull, "wb") as null:
-        r = subprocess.run([*tool("tv-prefilter"), "--rate", str(RATE), "--kernel", "mitchell", *extra],
-                           stdin=wp.stdout, stdout=null, stderr=subprocess.PIPE, text=True)
+        p = subprocess.Popen([*tool("tv-prefilter"), "--rate", str(RATE), "--kernel", "mitchell", *extra],
+                             stdin=wp.stdout, stdout=null, stderr=subprocess.PIPE, text=True, env=_env(wide))
+        wp.stdout.close()
+        err = p.stderr.read()
+        cpu = _wait_cpu(p)
     wall = time.perf_counter() - t0
-    wp.stdout.close()
     wp.wait()
-    if r.returncode:
-        raise SystemExit(r.stderr)
-    m = re.search(r"(\d+) frames in, (\d+) out.*?; ([\d.]+) s, (\d+) input frames/s", r.stderr)
+    if p.returncode:
+        raise SystemExit(err)
+    m = re.search(r"(\d+) frames in, (\d+) out.*?; ([\d.]+) s, (\d+) input frames/s, ([\d.]+) ms CPU", err)
     if not m or int(m.group(1)) != n:
-        raise SystemExit(f"unexpected tv-prefilter summary: {r.stderr}")
-    return float(m.group(4)), n / wall
+        raise SystemExit(f"unexpected tv-prefilter summary: {err}")
+    return float(m.group(4)), float(m.group(5)), n / wall, 1e3 * cpu / n
 
 
 def mitchell_weights(ratio: float, taps: int = 33) -> list[float]:
@@ -164,7 +193,10 @@ def bench_ffmpeg(n, w, h) -> tuple[float, int]:
     return n / elapsed, outs
 
 
-def bench_api(n, w, h, zero_copy: bool, kernel="mitchell", **opts) -> float:
+def bench_api(n, w, h, zero_copy: bool, kernel="mitchell", threads: int = 1, **opts) -> tuple[float, float]:
+    """(input frames/s, CPU ms per input frame: this process, all threads) with ``threads`` Numba threads."""
+    import numba
+
     from tvtools.frames import FrameMeta, StreamHeader
     from tvtools.prefilter import Prefilter
 
@@ -172,11 +204,12 @@ def bench_api(n, w, h, zero_copy: bool, kernel="mitchell", **opts) -> float:
     hd = StreamHeader(width=w, height=h, dtype="uint8", fps=FPS)
     pf = Prefilter(hd, RATE, kernel, **opts)
     metas = [FrameMeta.regular(i, FPS) for i in range(n + 100)]
+    numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
     for i in range(100):  # warm-up: Numba kernels loaded, ring filled
         buf = pf.input_buffer()
         buf[...] = frames[i % 16]
         pf.push(buf, metas[i])
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     for i in range(100, n + 100):
         if zero_copy:
             buf = pf.input_buffer()  # a ring slot already holding an earlier frame's samples
@@ -184,7 +217,20 @@ def bench_api(n, w, h, zero_copy: bool, kernel="mitchell", **opts) -> float:
         else:
             pf.push(frames[i % 16], metas[i])
     pf.finish()
-    return n / (time.perf_counter() - t0)
+    dt, dc = time.perf_counter() - t0, time.process_time() - c0
+    numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
+    return n / dt, 1e3 * dc / n
+
+
+def bench_api_child(n, w, h, zero_copy: bool, threads: int = 1, wide: bool = True) -> tuple[float, float]:
+    """:func:`bench_api` in a fresh process (Numba's vector width is fixed when it first loads)."""
+    cmd = [sys.executable, ME, "--role", "api", "--frames", str(n), "--size", f"{w}x{h}", "--threads", str(threads)]
+    r = subprocess.run(cmd + (["--zero-copy"] if zero_copy else []), capture_output=True, text=True,
+                       env=_env(wide), check=True)
+    fps, cpu, on = r.stdout.split()
+    if wide and on != "wide":
+        print(f"# note: 512-bit vectors not available here ({on})")
+    return float(fps), float(cpu)
 
 
 def time_to_first_output(path: str, cache: str) -> float:
@@ -282,7 +328,9 @@ def ffmpeg_agreement() -> tuple[int, float]:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--role", choices=["write", "read"])
+    ap.add_argument("--role", choices=["write", "read", "api"])
+    ap.add_argument("--threads", type=int, default=1, help=argparse.SUPPRESS)
+    ap.add_argument("--zero-copy", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--fmt", default="tvf")
     ap.add_argument("--size", default="1024x1000")
     ap.add_argument("--frames", type=int, default=1500, help="input frames per end-to-end run (1 MPixel)")
@@ -295,34 +343,53 @@ def main() -> None:
         return role_write(a.fmt, a.frames, w, h)
     if a.role == "read":
         return role_read_raw(w, h)
+    from tvtools.prefilter.vectors import wide_vectors
+
+    on = wide_vectors()  # as tv-prefilter does: before numba loads (TVTOOLS_WIDE_VECTORS=0: 256-bit)
+    if a.role == "api":
+        fps, cpu = bench_api(a.frames, w, h, a.zero_copy, threads=a.threads)
+        return print(f"{fps:.1f} {cpu:.4f} {'wide' if on else 'narrow'}")
 
     check(a.plot)
+    print(f"# 512-bit vectors (tvtools.prefilter.vectors, the tv-prefilter default): {'on' if on else 'off'}")
     speed_bars, static_points = [], []
     os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")  # as tv-prefilter itself sets it (see its cli.py)
     n = 400 if a.quick else a.frames
     nf = 100 if a.quick else a.ffmpeg_frames
     print(f"# bench/prefilter_speed.py: 500 -> 60 frames/s, mitchell (~33 taps); {platform.machine()}, "
           f"{os.cpu_count()} cores, Python {platform.python_version()}; uint8 frames made with numpy")
-    print(f"{'size':10} {'path':44} {'input fps':>10} {'vs pipe':>8} {'vs ffmpeg':>10}")
+    print(f"# load average at the start: {' '.join(f'{v:.1f}' for v in os.getloadavg())}; CPU ms/frame: user + "
+          "system of the process doing the path (all its threads; end to end: the tool's own figure from its first "
+          "input frame, or with start-up on the wall row; not the writer)")
+    print(f"{'size':10} {'path':48} {'input fps':>10} {'CPU ms/fr':>10} {'vs pipe':>8} {'vs ffmpeg':>10}")
     for (W, H), n_e2e in (((1024, 1000), n), ((256, 240), 4 * n)):
         size = f"{H}x{W}"
-        pipe = bench_raw_pipe(n_e2e, W, H)
-        steady, wall = bench_prefilter_pipe(n_e2e, W, H)
-        steady2, _ = bench_prefilter_pipe(n_e2e, W, H, ("--threads", "2"))
+        pipe, pipe_cpu = bench_raw_pipe(n_e2e, W, H)
+        steady, steady_cpu, wall, wall_cpu = bench_prefilter_pipe(n_e2e, W, H)
+        steady2, steady2_cpu, _, _ = bench_prefilter_pipe(n_e2e, W, H, ("--threads", "2"))
+        steady_n, steady_n_cpu, _, _ = bench_prefilter_pipe(n_e2e, W, H, wide=False)
         ffr, fouts = bench_ffmpeg(nf if W > 300 else 4 * nf, W, H)
-        api_copy = bench_api(n_e2e, W, H, zero_copy=False)
-        api_zero = bench_api(n_e2e, W, H, zero_copy=True)
-        rows = [("raw pipe (1 MiB), os.write -> readinto", pipe),
-                ("tv-prefilter end to end (steady state)", steady),
-                ("tv-prefilter end to end (wall, with start-up)", wall),
-                ("tv-prefilter end to end, --threads 2", steady2),
-                (f"ffmpeg tmix=frames=33 + fps=60 ({fouts} out)", ffr),
-                ("Prefilter.push, frames copied in", api_copy),
-                ("Prefilter.push, frames already in the ring", api_zero)]
-        for name, v in rows:
-            print(f"{size:10} {name:44} {v:10.0f} {100 * v / pipe:7.0f}% {v / ffr:9.1f}x")
+        api_copy, api_copy_cpu = bench_api_child(n_e2e, W, H, zero_copy=False)
+        api_zero, api_zero_cpu = bench_api_child(n_e2e, W, H, zero_copy=True)
+        api_zero2, api_zero2_cpu = bench_api_child(n_e2e, W, H, zero_copy=True, threads=2)
+        api_zero_n, api_zero_n_cpu = bench_api_child(n_e2e, W, H, zero_copy=True, wide=False)
+        api_zero2_n, api_zero2_n_cpu = bench_api_child(n_e2e, W, H, zero_copy=True, threads=2, wide=False)
+        rows = [("raw pipe (1 MiB), os.write -> readinto", pipe, pipe_cpu),
+                ("tv-prefilter end to end (steady state)", steady, steady_cpu),
+                ("tv-prefilter end to end (wall, with start-up)", wall, wall_cpu),
+                ("tv-prefilter end to end, --threads 2", steady2, steady2_cpu),
+                ("tv-prefilter end to end, 256-bit vectors", steady_n, steady_n_cpu),
+                (f"ffmpeg tmix=frames=33 + fps=60 ({fouts} out)", ffr, float("nan")),
+                ("Prefilter.push, frames copied in (1 thread)", api_copy, api_copy_cpu),
+                ("Prefilter.push, in the ring (1 thread)", api_zero, api_zero_cpu),
+                ("Prefilter.push, in the ring, 2 Numba threads", api_zero2, api_zero2_cpu),
+                ("Prefilter.push, in the ring, 1 thread, 256-bit", api_zero_n, api_zero_n_cpu),
+                ("Prefilter.push, in the ring, 2 threads, 256-bit", api_zero2_n, api_zero2_n_cpu)]
+        for name, v, cpu in rows:
+            print(f"{size:10} {name:48} {v:10.0f} {cpu:10.3f} {100 * v / pipe:7.0f}% {v / ffr:9.1f}x")
             speed_bars.append((f"{size} {name}", v, "prefilter" in name.lower(), size))
         sys.stdout.flush()
+    print(f"# load average at the end: {' '.join(f'{v:.1f}' for v in os.getloadavg())}")
 
     print("\n# time to the first output frame (process start -> first frame on stdout; 34 input frames needed)")
     with tempfile.TemporaryDirectory() as d:

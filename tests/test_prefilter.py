@@ -373,6 +373,47 @@ def test_asynchronous_mode_gives_the_same_frames_in_order():
         np.testing.assert_array_equal(a.data, b.data)
 
 
+def test_asynchronous_worker_keeps_the_callers_thread_count_and_reads_ahead():
+    """Numba's thread count is per thread: the worker must run the kernels with the caller's count (the
+    CLI leaves one core to its reader), not the default of all cores; and the ring holds room for the
+    frames of the outputs in flight, so reading does not wait for the worker at every output."""
+    import numba
+
+    if numba.config.NUMBA_NUM_THREADS < 2:
+        pytest.skip("one core: the thread count cannot differ from the default")
+    header = StreamHeader(width=16, height=8, dtype="uint8", fps=500.0)
+    sync = Prefilter(header, 60.0, "mitchell")
+    pa = Prefilter(header, 60.0, "mitchell", asynchronous=True)
+    support = 4 * 500 / 60
+    assert sync.stats.ring_slots <= support + 8  # synchronous: O(kernel support) as before
+    assert pa.stats.ring_slots >= support + 3 * 500 / 60  # + the frames of the periods in flight
+    seen = []
+    compute = pa._compute
+
+    def spy(*args):
+        seen.append(numba.get_num_threads())
+        return compute(*args)
+
+    pa._compute = spy
+    before = numba.get_num_threads()
+    numba.set_num_threads(1)
+    try:
+        rng = np.random.default_rng(3)
+        frames = rng.integers(0, 256, (120, 8, 16)).astype(np.uint8)
+        outs = []
+        for i, d in enumerate(frames):
+            outs.extend(pa.push(d, FrameMeta.regular(i, 500.0)))
+        outs.extend(pa.finish())
+    finally:
+        numba.set_num_threads(before)
+    ref_out = Prefilter(header, 60.0, "mitchell").run(
+        (d, FrameMeta.regular(i, 500.0)) for i, d in enumerate(frames))
+    assert len(seen) == len(outs) == len(ref_out) > 5 and set(seen) == {1}
+    assert pa.stats.ring_slots == Prefilter(header, 60.0, "mitchell", asynchronous=True).stats.ring_slots  # no growth
+    for a, b in zip(outs, ref_out, strict=True):
+        np.testing.assert_array_equal(a.data, b.data)
+
+
 def test_time_order_and_shape_errors():
     header = StreamHeader(width=2, height=2, dtype="float32")
     pf = Prefilter(header, 10.0, "fullbox")
@@ -437,6 +478,54 @@ def test_numba_gather_matches_the_numpy_reference(dtype, static):
         tie = np.abs(exact - (np.floor(exact) + 0.5))
         assert np.all(tie[inside] <= bound[inside] + 1e-9)
         assert abs(int(cn.sum()) - int(cr.sum())) <= 2 and cr.sum() > 0  # negative weights overshoot
+
+
+@pytest.mark.parametrize("ntaps", [3, 6, 33])
+@pytest.mark.parametrize("use_lut", [False, True])
+@pytest.mark.parametrize("static", [False, True])
+def test_numba_gather_across_chunk_boundaries(ntaps, use_lut, static):
+    """Segments longer than the kernel's accumulator chunk (whole chunks plus a remainder, in bands and in
+    tiles), 1-3 remainder taps, with and without a LUT: quantised output equal to the float64 reference except
+    within the float32 bound of a rounding tie, and the clipped counts agree."""
+    rng = np.random.default_rng(11 + ntaps)
+    C = nk._CHUNK
+    W = 2 * C + 37 if static else C // 3 + 5  # a 16-row band then spans several chunks and a remainder
+    H = 19
+    S = 40
+    ring = rng.integers(0, 256, (S, H * W)).astype(np.uint8)
+    slots = rng.permutation(S)[:ntaps].astype(np.int64)
+    w64 = rng.random(ntaps) + 0.1
+    w64 /= w64.sum()
+    if ntaps > 3:
+        w64[0] += 1.5  # a negative lobe: some outputs clip at both ends
+        w64[1] -= 1.5
+    th, tw = (4, C + 100) if static else (16, W)
+    ntiles = ((H + th - 1) // th) * ((W + tw - 1) // tw)
+    dyn = rng.random(ntiles) > 0.3 if static else np.ones(ntiles, bool)
+    if static:
+        dyn[0] = True
+    prev = rng.integers(0, 256, H * W).astype(np.uint8)
+    lut = (np.arange(256) ** 1.5 / 255 ** 0.5).astype(np.float32) if use_lut else np.zeros(0, np.float32)
+    qn, qr = np.empty(H * W, np.uint8), np.empty(H * W, np.uint8)
+    cn, cr = np.zeros(ntiles, np.int64), np.zeros(ntiles, np.int64)
+    nk.gather(ring, slots, w64.astype(np.float32), qn, np.empty(H * W, np.float32), W, th, tw, dyn, prev, cn, lut,
+              True, 255.0)
+    ref.gather(ring, slots, w64, qr, None, W, th, tw, dyn, prev, cr, lut, True, 255.0)
+    x = lut[ring[slots]].astype(np.float64) if use_lut else ring[slots].astype(np.float64)
+    exact = np.tensordot(w64, x, axes=1)
+    bound = float32_bound(w64.astype(np.float32).astype(np.float64), x) + np.abs(exact) * 2.0 ** -24 + 1e-6
+    differ = qn != qr
+    assert np.abs(qn.astype(int) - qr.astype(int)).max() <= 1
+    tie = np.abs(exact - (np.floor(exact) + 0.5))
+    assert np.all(tie[differ] <= bound[differ])
+    assert abs(int(cn.sum()) - int(cr.sum())) <= int(differ.sum())
+    if ntaps > 3:
+        assert cr.sum() > 0
+    # static tiles copied from prev, samples untouched elsewhere
+    rows = np.arange(H * W) // W
+    cols = np.arange(H * W) % W
+    tile = (rows // th) * ((W + tw - 1) // tw) + cols // tw
+    np.testing.assert_array_equal(qn[~dyn[tile]], prev[~dyn[tile]])
 
 
 def test_numba_static_detection_and_demosaic_match_references():
@@ -612,3 +701,89 @@ def test_doctest_example_of_the_package():
     import tvtools.prefilter as P
 
     assert doctest.testmod(P, verbose=False).failed == 0
+
+
+# -- 512-bit vectors (tvtools.prefilter.vectors) ------------------------------
+
+_WIDE_SCRIPT = r"""
+import sys
+import numpy as np
+from tvtools.prefilter.vectors import wide_vectors
+on = wide_vectors()
+from tvtools.prefilter import numba_kernels as nk
+d = np.load(sys.argv[1])
+outs = {}
+for name, lut, quantise, dtype in (("q", np.zeros(0, np.float32), True, np.uint8),
+                                   ("f", np.zeros(0, np.float32), False, np.float32),
+                                   ("lut", d["lut"], True, np.uint8)):
+    o = np.empty(d["ring"].shape[1], dtype)
+    cl = np.zeros(d["dyn"].shape[0], np.int64)
+    nk.gather(d["ring"], d["slots"], d["w"], o, np.empty(o.shape[0], np.float32), int(d["wc"]), 8, int(d["wc"]),
+              d["dyn"], np.zeros(1, dtype), cl, lut, quantise, 255.0)
+    outs[name], outs[name + "_clipped"] = o, cl
+np.savez(sys.argv[2], **outs)
+print("wide" if on else "narrow")
+"""
+
+
+def _gather_all(d):
+    outs = {}
+    for name, lut, quantise, dtype in (("q", np.zeros(0, np.float32), True, np.uint8),
+                                       ("f", np.zeros(0, np.float32), False, np.float32),
+                                       ("lut", d["lut"], True, np.uint8)):
+        o = np.empty(d["ring"].shape[1], dtype)
+        cl = np.zeros(d["dyn"].shape[0], np.int64)
+        nk.gather(d["ring"], d["slots"], d["w"], o, np.empty(o.shape[0], np.float32), int(d["wc"]), 8, int(d["wc"]),
+                  d["dyn"], np.zeros(1, dtype), cl, lut, quantise, 255.0)
+        outs[name], outs[name + "_clipped"] = o, cl
+    return outs
+
+
+def test_wide_vectors_give_bit_identical_outputs(tmp_path):
+    """The 512-bit build (a fresh process asking for it before numba loads) computes exactly what this
+    process's build computes, samples and clipped counts, on frames spanning several chunks, with 33 taps
+    (a remainder of 1), negative lobes and a LUT; skipped where the host has no AVX-512."""
+    import os
+    import subprocess
+    import sys
+
+    rng = np.random.default_rng(21)
+    wc, H = 1031, 19
+    w = rng.random(33) + 0.05
+    w /= w.sum()
+    w[0] += 1.2
+    w[1] -= 1.2
+    d = {"ring": rng.integers(0, 256, (40, H * wc)).astype(np.uint8),
+         "slots": rng.permutation(40)[:33].astype(np.int64), "w": w.astype(np.float32),
+         "lut": (np.arange(256) ** 2.2 / 255 ** 1.2).astype(np.float32), "wc": np.int64(wc),
+         "dyn": np.ones((H + 7) // 8, np.bool_)}
+    np.savez(tmp_path / "in.npz", **d)
+    env = {k: v for k, v in os.environ.items() if k not in ("NUMBA_CPU_NAME", "NUMBA_CPU_FEATURES",
+                                                             "TVTOOLS_WIDE_VECTORS")}
+    r = subprocess.run([sys.executable, "-c", _WIDE_SCRIPT, str(tmp_path / "in.npz"), str(tmp_path / "out.npz")],
+                       capture_output=True, text=True, env=env, timeout=300)
+    assert r.returncode == 0, r.stderr
+    if r.stdout.strip() != "wide":
+        pytest.skip("no AVX-512 on this host")
+    got = np.load(tmp_path / "out.npz")
+    here = _gather_all(d)
+    for k, v in here.items():
+        np.testing.assert_array_equal(got[k], v, err_msg=k)
+    assert here["q_clipped"].sum() > 0  # the negative lobe clips: the counts are compared, not vacuous
+
+
+def test_wide_vectors_never_override_the_user_or_a_loaded_numba(monkeypatch):
+    import os
+
+    import numba  # noqa: F401  (loaded: too late to change its target)
+
+    from tvtools.prefilter.vectors import wide_vectors
+
+    monkeypatch.delenv("NUMBA_CPU_FEATURES", raising=False)
+    assert wide_vectors() is False
+    assert "NUMBA_CPU_FEATURES" not in os.environ
+    monkeypatch.setenv("TVTOOLS_WIDE_VECTORS", "0")
+    assert wide_vectors() is False
+    monkeypatch.setenv("NUMBA_CPU_FEATURES", "+avx2,-prefer-256-bit")
+    monkeypatch.delenv("TVTOOLS_WIDE_VECTORS")
+    assert wide_vectors() is True  # already asked for by the user

@@ -129,6 +129,9 @@ def run_prefilter(o: Options) -> None:
     # Numba's OpenMP pool: idle threads sleep instead of spinning, which on a small shared machine (and
     # with our reader thread running beside the kernels) would take the cores the work needs.
     os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+    from tvtools.prefilter.vectors import wide_vectors
+
+    wide_vectors()  # 512-bit vectors on AVX-512 hosts: must precede the first numba import
     import numba
 
     from tvtools.frames import open_reader
@@ -162,7 +165,7 @@ def run_prefilter(o: Options) -> None:
                     if f is None:
                         break
                     if t_first is None:
-                        t_first = time.perf_counter()
+                        t_first, c_first = time.perf_counter(), time.process_time()
                     for out in pf.push(f.data, f.meta):
                         w.write(out)
                     prog.update()
@@ -176,6 +179,7 @@ def run_prefilter(o: Options) -> None:
             finally:
                 pf.close()
         elapsed = time.perf_counter() - t_first if t_first is not None else 0.0
+        cpu = time.process_time() - c_first if t_first is not None else 0.0  # all threads: reader + kernels
     s = pf.stats
     if s.outputs:
         rate = (s.inputs - 1) / elapsed if elapsed > 0 and s.inputs > 1 else float("nan")
@@ -183,7 +187,8 @@ def run_prefilter(o: Options) -> None:
         if pf.static:
             extra = f", {100 * s.static_fraction:.1f}% of tiles static (tol {pf.static_tol:g})"
         log(f"{s.inputs} frames in, {s.outputs} out ({pf.kernel.spec()}, up to {s.taps_max} taps, "
-            f"{s.held_max} frames held){extra}; {elapsed:.3f} s, {rate:.0f} input frames/s")
+            f"{s.held_max} frames held){extra}; {elapsed:.3f} s, {rate:.0f} input frames/s"
+            + (f", {1e3 * cpu / (s.inputs - 1):.3f} ms CPU per input frame" if s.inputs > 1 else ""))
     else:
         warn(f"{s.inputs} input frames give no complete output frame (the {pf.kernel.name} kernel spans "
              f"{(pf.hi - pf.lo) * pf.T * 1e3:.4g} ms; --edges keep emits partial ones)")

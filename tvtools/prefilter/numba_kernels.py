@@ -8,24 +8,31 @@ Layout: frames are flattened to ``(H, Wc)`` sample rows (``Wc = W *
 channels``) and a frame to one vector of ``H * Wc`` samples; the ring of
 input frames is ``(slots, H * Wc)``. Work is split into tiles of ``th`` rows
 by ``tw`` samples (``tw >= Wc``: full-width bands, one contiguous segment);
-tiles run in parallel (``prange``). Inside a tile the taps are the outer loop,
-four taps per accumulator update, so each pass streams four input segments
-and one accumulator that stays in cache. No ``fastmath``: the accumulation
-order is fixed, so the float32 error bound in ``docs/PREFILTER.md`` holds.
+tiles run in parallel (``prange``). Inside a tile the work goes in chunks of
+``_CHUNK`` samples: for each chunk the taps are the outer loop, four taps per
+accumulator update, so each pass streams four input segments past one 8 KiB
+accumulator that stays in L1, and the chunk is rounded and stored as soon as
+its last tap is in (no second pass over a frame-sized accumulator). Inner
+loops index slices with the loop variable itself (no ``a[off + i]``, which
+Numba's negative-index wraparound would turn into gathers/scatters). The
+accumulation order is fixed; the only ``fastmath`` flag is ``contract`` (FMA,
+one rounding fewer), so the float32 error bound in ``docs/PREFILTER.md`` holds.
 """
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 from numba import njit, prange
 
+_CHUNK = 2048  # samples per accumulator chunk: 8 KiB of float32 that stays in L1 while every tap streams past
 
-@njit(cache=True, nogil=True)
+
+@njit(cache=True, nogil=True, fastmath={"contract"})
 def _segment_sum(ring, slots, w, off, n, ac):
     """ac[0:n] = sum_k w[k] * x_k[off:off+n]: taps in groups of four, the first group
-    initialising the accumulator (no zeroing pass), a remainder of 1-3 taps handled one by one."""
+    initialising the accumulator (no zeroing pass), a remainder of 1-3 taps handled one by one.
+    ``contract`` only lets each multiply fuse with the add after it (FMA: one rounding fewer, so the
+    float32 bound of docs/PREFILTER.md still holds; the test of the bound covers it)."""
     nt = slots.shape[0]
     k = 0
     if nt >= 4:
@@ -57,7 +64,7 @@ def _segment_sum(ring, slots, w, off, n, ac):
         k += 1
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, fastmath={"contract"})
 def _segment_sum_lut(ring, slots, w, off, n, ac, lut):
     """ac[0:n] = sum_k w[k] * lut[x_k[off:off+n]] (integer samples decoded to linear light)."""
     for i in range(n):
@@ -83,27 +90,50 @@ def _segment_sum_lut(ring, slots, w, off, n, ac, lut):
 
 @njit(cache=True, nogil=True)
 def _store(ac, o, n, quantise, top):
-    """o[0:n] = ac[0:n], rounded half up and clipped to 0..top when quantising; returns the clipped count."""
+    """o[0:n] = ac[0:n], rounded half up and clipped to 0..top when quantising; returns the clipped count.
+    Rounding stays in the accumulator's type (``np.floor``: ``math.floor`` would go through int64)."""
     clipped = 0
     if quantise:
+        half = np.float32(0.5)
+        zero = np.float32(0.0)
         for i in range(n):
-            v = math.floor(ac[i] + 0.5)
-            if v < 0.0:
-                v = 0.0
-                clipped += 1
-            elif v > top:
-                v = top
-                clipped += 1
-            o[i] = v
+            v = np.floor(ac[i] + half)
+            lo = v < zero
+            hi = v > top
+            clipped += lo + hi
+            o[i] = min(max(v, zero), top)
     else:
         for i in range(n):
             o[i] = ac[i]
     return clipped
 
 
+@njit(cache=True, nogil=True)
+def _segment_plain(ring, slots, w, off, n, o, ac, lut, quantise, top):
+    """o[0:n] = the output samples [off, off + n), computed _CHUNK samples at a time in ``ac`` (the
+    accumulator stays in L1 across all taps, then goes straight to the store); returns the clipped count."""
+    clipped = 0
+    for c0 in range(0, n, _CHUNK):
+        m = min(_CHUNK, n - c0)
+        _segment_sum(ring, slots, w, off + c0, m, ac)
+        clipped += _store(ac, o[c0:c0 + m], m, quantise, top)
+    return clipped
+
+
+@njit(cache=True, nogil=True)
+def _segment_lut(ring, slots, w, off, n, o, ac, lut, quantise, top):
+    """:func:`_segment_plain` through a LUT."""
+    clipped = 0
+    for c0 in range(0, n, _CHUNK):
+        m = min(_CHUNK, n - c0)
+        _segment_sum_lut(ring, slots, w, off + c0, m, ac, lut)
+        clipped += _store(ac, o[c0:c0 + m], m, quantise, top)
+    return clipped
+
+
 @njit(cache=True, nogil=True, parallel=True)
 def _gather_plain(ring, slots, w, out, acc, wc, th, tw, dyn, prev, clipped, lut, quantise, top):
-    """:func:`gather` without a LUT."""
+    """:func:`gather` without a LUT (``top`` in the accumulator's type)."""
     N = out.shape[0]
     H = N // wc
     ntr = (H + th - 1) // th
@@ -122,14 +152,14 @@ def _gather_plain(ring, slots, w, out, acc, wc, th, tw, dyn, prev, clipped, lut,
         else:
             segs = r1 - r0
             seglen = c1 - c0
+        first = r0 * wc + c0
+        ac = acc[first:first + min(_CHUNK, seglen)]  # this tile's own scratch: tiles never overlap
         n = 0
         for s in range(segs):
             off = (r0 + s) * wc + c0
             o = out[off:off + seglen]
             if dyn[t]:
-                ac = acc[off:off + seglen]
-                _segment_sum(ring, slots, w, off, seglen, ac)
-                n += _store(ac, o, seglen, quantise, top)
+                n += _segment_plain(ring, slots, w, off, seglen, o, ac, lut, quantise, top)
             else:
                 p = prev[off:off + seglen]
                 for i in range(seglen):
@@ -158,14 +188,14 @@ def _gather_lut(ring, slots, w, out, acc, wc, th, tw, dyn, prev, clipped, lut, q
         else:
             segs = r1 - r0
             seglen = c1 - c0
+        first = r0 * wc + c0
+        ac = acc[first:first + min(_CHUNK, seglen)]  # this tile's own scratch: tiles never overlap
         n = 0
         for s in range(segs):
             off = (r0 + s) * wc + c0
             o = out[off:off + seglen]
             if dyn[t]:
-                ac = acc[off:off + seglen]
-                _segment_sum_lut(ring, slots, w, off, seglen, ac, lut)
-                n += _store(ac, o, seglen, quantise, top)
+                n += _segment_lut(ring, slots, w, off, seglen, o, ac, lut, quantise, top)
             else:
                 p = prev[off:off + seglen]
                 for i in range(seglen):
@@ -186,7 +216,7 @@ def gather(ring, slots, w, out, acc, wc, th, tw, dyn, prev, clipped, lut, quanti
     Reference: :func:`tvtools.prefilter.reference.gather`.
     """
     f = _gather_plain if lut.shape[0] == 0 else _gather_lut
-    f(ring, slots, w, out, acc, wc, th, tw, dyn, prev, clipped, lut, quantise, top)
+    f(ring, slots, w, out, acc, wc, th, tw, dyn, prev, clipped, lut, quantise, acc.dtype.type(top))
 
 
 @njit(cache=True, nogil=True, fastmath=True)

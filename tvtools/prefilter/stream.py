@@ -42,6 +42,7 @@ ACCUMULATE = ("float32", "float64")
 LINEARIZE = ("auto", "yes", "no")
 ENGINES = ("numba", "numpy")
 _BAYER_COLOUR = {"R": 0, "G": 1, "B": 2}
+_MAX_JOBS = 2  # asynchronous: outputs in flight before push waits for the oldest
 
 
 @dataclass
@@ -280,9 +281,13 @@ class Prefilter:
     # -- set-up -----------------------------------------------------------
     def _initial_slots(self) -> int:
         fps = self.in_header.fps
-        if fps:
-            return int(math.ceil((self.hi - self.lo) * self.T * fps)) + 6
-        return 16
+        n = int(math.ceil((self.hi - self.lo) * self.T * fps)) + 6 if fps else 16
+        if self._executor is not None and fps:
+            # asynchronous: the slots of frames evicted while outputs are in flight stay taken until those
+            # outputs are done, so the reader needs room for the frames of every output period in flight
+            # (up to _MAX_JOBS) to keep reading while the worker computes, instead of waiting for it
+            n += (_MAX_JOBS + 1) * int(math.ceil(fps * self.T)) + 2
+        return n
 
     def _grow(self, n: int) -> None:
         old = self._ring
@@ -581,8 +586,8 @@ class Prefilter:
         if self._executor is None:
             return Frame(self._compute(*args), meta)
         self._job_seq += 1
-        self._jobs.append((self._job_seq, self._executor.submit(self._compute, *args), meta))
-        if len(self._jobs) > 2:
+        self._jobs.append((self._job_seq, self._executor.submit(self._compute_async, self._threads(), *args), meta))
+        if len(self._jobs) > _MAX_JOBS:
             self._collect(block_one=True)
         return None
 
@@ -600,6 +605,25 @@ class Prefilter:
             self.stats.tiles_computed += self.ntiles
         self.stats.tiles_total += self.ntiles
         return slots, wts, dyn
+
+    def _threads(self) -> int:
+        """The calling thread's Numba thread count (0: numpy engine)."""
+        if self.engine != "numba":
+            return 0
+        import numba
+
+        return numba.get_num_threads()
+
+    def _compute_async(self, threads: int, *args) -> np.ndarray:
+        """:meth:`_compute` in the worker thread, with the caller's Numba thread count: Numba's count is
+        per thread, and a worker left at the default would run the kernels on every core, beside the
+        reading thread they were meant to leave a core to."""
+        if threads:
+            import numba
+
+            if numba.get_num_threads() != threads:
+                numba.set_num_threads(threads)
+        return self._compute(*args)
 
     def _compute(self, slots: np.ndarray, wts: np.ndarray, dyn: np.ndarray) -> np.ndarray:
         """One output frame's samples (runs in the worker thread when asynchronous)."""
