@@ -10,20 +10,31 @@ over [t_k - s/2, t_k + s/2] the reference, on the middle frames. Rows:
 * (c) ffmpeg ``minterpolate`` (mi_mode=mci, mc_mode=aobmc, me_mode=bidir, vsbmc=1) to 8x the rate, then
   ``tmix`` over the 5 sub-frames spanning the shutter (the common open-source recipe), on 16-bit linear
   frames (gbrp16le), the ffmpeg of imageio-ffmpeg;
-* tv-smear, linear and spline loci, with the median plate and with the clean plate (the set rendered
-  without its puppets; the paper: "if a clean background plate is not available, median filtering").
+* tv-smear with every default (the per-pixel temporal mode plate, linear loci), with spline loci, with
+  the paper's median plate, and with the clean plate (the set rendered without its puppets: stopmotion
+  ``puppets=0``; the paper: "if a clean background plate is not available, median filtering").
+
+Defaults (the issue's check): the default stopmotion scene (``motion`` mixed, translate, arc, rotate;
+320x240 mono uint16, 24 frames at 24 fps, 0.1 ms exposures, as ``tv-capture --scene stopmotion
+--param fps=24 --param motion=M --size 320x240 --fps 24 --exposure 0.1ms --frames 24 --dtype uint16``
+renders them), tv-smear with no option beside the sharp input, PSNR against the scene's exposure over
+[t - s/2, t + s/2] on frames 4-19.
 
 PSNR (dB, peak 1) and SSIM (tvtools.smear.metrics, Gaussian window; equal to scikit-image's) of linear
 values, and the margin of the best tv-smear row over (c).
 
 Speed (640x480, colour): seconds per frame of tv-smear (API, after a warm-up frame) and of ffmpeg
 minterpolate+tmix on the same frames (8-bit y4m in, null out), on a busy scene (3 puppets, 16 px per
-frame) and a nearly static one (1 puppet, 1 px per frame) and a static one (no motion: copied).
+frame) and a nearly static one (1 puppet, 1 px per frame) and a static one (no motion: copied). The
+plate (mode, once per sequence) is timed apart.
 
 Real footage: the guitar clip of ../shared/data (every 20th frame, 24 frames, sRGB decoded to linear),
 a still of the result in the output folder.
 
-    python bench/smear.py [--out bench-out/smear] [--size 320x240] [--quick]
+    python bench/smear.py [--out bench-out/smear] [--size 320x240] [--quick] [--plot smear.png]
+
+``--plot``: PSNR against seconds per frame for every method of the accuracy table (ours as stars), and
+the 640x480 speed as bars with the 0.5 s/frame goal (bench/_plot.py; needs matplotlib).
 
 Rendered scenes are cached in the output folder (a rerun skips the rendering).
 """
@@ -31,6 +42,7 @@ Rendered scenes are cached in the output folder (a rerun skips the rendering).
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import platform
 import subprocess
@@ -38,6 +50,9 @@ import sys
 import time
 
 import numpy as np
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from _plot import Point, add_plot_option, bars_panel, check, plot_panels, scatter_panel  # noqa: E402
 
 FPS = 24.0
 SHUTTER = 0.5 / FPS
@@ -110,24 +125,59 @@ def accuracy(out_dir, w, h, n, quick):
         }
         t0 = time.perf_counter()
         cand["(c) ffmpeg minterpolate+tmix"] = ffmpeg_blur(stills)[ev]
-        tff = time.perf_counter() - t0
-        med = median_plate(stills)
-        times_ours = {}
-        for pname, pl in (("median plate", med), ("clean plate", plate)):
-            for path in ("linear", "spline"):
-                t0 = time.perf_counter()
-                o = smear(stills, times, SHUTTER, background=pl, path=path)
-                times_ours[(pname, path)] = time.perf_counter() - t0
-                cand[f"tv-smear {path}, {pname}"] = o[ev]
+        secs = {"(a) no blur": math.nan, "(b) average of 3": math.nan,
+                "(c) ffmpeg minterpolate+tmix": (time.perf_counter() - t0) / n}
+        runs = (("tv-smear defaults (mode plate, linear)", dict()),
+                ("tv-smear spline, mode plate", dict(path="spline")),
+                ("tv-smear linear, median plate", dict(background=median_plate(stills))),
+                ("tv-smear linear, clean plate", dict(background=plate)),
+                ("tv-smear spline, clean plate", dict(background=plate, path="spline")))
+        for name, kw in runs:
+            t0 = time.perf_counter()
+            o = smear(stills, times, SHUTTER, **kw)
+            secs[name] = (time.perf_counter() - t0) / n
+            cand[name] = o[ev]
         res = {}
         for name, imgs in cand.items():
             p = float(np.mean([psnr(a, b) for a, b in zip(imgs, true, strict=True)]))
             s = float(np.mean([ssim(a, b) for a, b in zip(imgs, true, strict=True)]))
-            res[name] = (p, s)
-        rows.append((motion, res, tff, times_ours))
+            res[name] = (p, s, secs[name])
+        rows.append((motion, res))
         still = np.concatenate([stills[ev[0]], cand["(c) ffmpeg minterpolate+tmix"][0],
-                                cand["tv-smear spline, clean plate"][0], true[0]], axis=1)
+                                cand["tv-smear defaults (mode plate, linear)"][0], true[0]], axis=1)
         save_png(os.path.join(out_dir, f"{motion}_still_ffmpeg_ours_true.png"), still)
+    return rows
+
+
+def defaults(out_dir, motions=("mixed", "translate", "arc", "rotate")):
+    """The issue's check, through the commands: ``tv-capture`` renders the default stopmotion scene (uint16
+    mono, 0.1 ms snapshots), ``tv-smear`` runs with no option; PSNR against the scene's exposure over
+    [t - s/2, t + s/2] (t: each frame's mid-exposure time) on frames 4-19.
+    Returns (motion, PSNR of the output, PSNR of the sharp input, tv-smear's wall seconds per frame)."""
+    from tvtools.frames import read_all
+    from tvtools.scenes import get_scene
+    from tvtools.smear.metrics import psnr
+
+    bindir = os.path.dirname(sys.executable)
+    w, h, n, ev = 320, 240, 24, range(4, 20)
+    rows = []
+    for motion in motions:
+        inp, out = os.path.join(out_dir, f"default_{motion}.tvf"), os.path.join(out_dir, f"default_{motion}_smear.tvf")
+        subprocess.run([os.path.join(bindir, "tv-capture"), "-q", "--scene", "stopmotion", "--param", "fps=24",
+                        "--param", f"motion={motion}", "--size", f"{w}x{h}", "--fps", "24", "--exposure", "0.1ms",
+                        "--frames", str(n), "--dtype", "uint16", "-o", inp], check=True)
+        t0 = time.perf_counter()
+        subprocess.run([os.path.join(bindir, "tv-smear"), "-q", "-i", inp, "-o", out], check=True)
+        sec = (time.perf_counter() - t0) / n
+        _, sharp, metas = read_all(inp)
+        _, blur, _ = read_all(out)
+        sc = get_scene("stopmotion", width=w, height=h, fps=FPS, motion=motion)
+        # one PSNR over the 16 frames together (the mean squared error of all of them)
+        true = np.stack([np.asarray(sc.exposure(metas[k].t_mid - SHUTTER / 2, metas[k].t_mid + SHUTTER / 2),
+                                    np.float64).reshape(h, w) for k in ev])
+        b = np.stack([np.asarray(blur[k], np.float64).reshape(h, w) for k in ev]) / 65535
+        a = np.stack([np.asarray(sharp[k], np.float64).reshape(h, w) for k in ev]) / 65535
+        rows.append((motion, psnr(b, true), psnr(a, true), sec))
     return rows
 
 
@@ -140,7 +190,7 @@ def save_png(path, lin):
 
 
 def speed(out_dir, quick):
-    from tvtools.smear.background import median_plate
+    from tvtools.smear.background import estimate_plate
 
     w, h = 640, 480
     n = 5 if quick else 7
@@ -151,19 +201,23 @@ def speed(out_dir, quick):
         motion = "mixed"
         kw = dict(extra)
         stills, _, plate = render(out_dir, motion, w, h, n, [], **kw)
-        rows.append((name, *time_ours_ffmpeg(stills, plate, median_plate)))
+        rows.append((name, *time_ours_ffmpeg(stills, estimate_plate)))
     static = np.repeat(stills[:1], n, axis=0)
-    rows.append(("static (no motion)", *time_ours_ffmpeg(static, plate, median_plate)))
+    rows.append(("static (no motion)", *time_ours_ffmpeg(static, estimate_plate)))
     return rows
 
 
-def time_ours_ffmpeg(stills, plate, median_plate):
+def time_ours_ffmpeg(stills, estimate_plate):
+    """(linear s/frame, spline s/frame, ffmpeg s/frame, plate s/frame) on these frames."""
     from tvtools.smear import Smearer, SmearParams
 
     n = stills.shape[0]
     res = {}
+    t0 = time.perf_counter()
+    plate = estimate_plate(stills, "mode", value_range=1.0)
+    tplate = (time.perf_counter() - t0) / n
     for path in ("linear", "spline"):
-        sm = Smearer(median_plate(stills), SmearParams(shutter=SHUTTER, path=path, value_range=1.0))
+        sm = Smearer(plate, SmearParams(shutter=SHUTTER, path=path, value_range=1.0))
         sm.push(stills[0], 0.0)  # warm-up (Numba kernels loaded, first tracking)
         t0 = time.perf_counter()
         k = 0
@@ -179,7 +233,7 @@ def time_ours_ffmpeg(stills, plate, median_plate):
                     str(FPS), "-i", "-", "-vf", vf, "-fps_mode", "passthrough", "-f", "null", "-"], input=y4m,
                    check=True, capture_output=True)
     tff = (time.perf_counter() - t0) / n
-    return res["linear"], res["spline"], tff
+    return res["linear"], res["spline"], tff, tplate
 
 
 def real_clip(out_dir):
@@ -212,30 +266,45 @@ def main(argv=None):
     ap.add_argument("--size", default="320x240")
     ap.add_argument("--frames", type=int, default=16)
     ap.add_argument("--quick", action="store_true")
+    add_plot_option(ap)
     a = ap.parse_args(argv)
+    check(a.plot)
     os.makedirs(a.out, exist_ok=True)
     w, h = (int(v) for v in a.size.lower().split("x"))
     print(f"# bench/smear.py  {platform.machine()}, {os.cpu_count()} cores, load {os.getloadavg()[0]:.1f}, "
           f"python {sys.version.split()[0]}")
-    print(f"\n## accuracy: {w}x{h} colour, 24 fps, shutter 1/48 s, {a.frames} frames (PSNR dB / SSIM)\n")
+    print("\n## defaults: the default stopmotion scene, 320x240 mono uint16, 24 frames, tv-smear with no option "
+          "(PSNR dB of frames 4-19 together)\n")
+    print("| motion | tv-smear defaults | sharp input | margin | s/frame |")
+    print("| --- | --- | --- | --- | --- |")
+    for motion, po, ps, sec in defaults(a.out, ("mixed",) if a.quick else ("mixed", "translate", "arc", "rotate")):
+        print(f"| {motion} | {po:.2f} | {ps:.2f} | {po - ps:+.2f} | {sec:.3f} |", flush=True)
+    print(f"\n## accuracy: {w}x{h} colour, 24 fps, shutter 1/48 s, {a.frames} frames (PSNR dB / SSIM; s/frame)\n")
     rows = accuracy(a.out, w, h, a.frames, a.quick)
     names = list(rows[0][1])
     print("| method | " + " | ".join(r[0] for r in rows) + " |")
     print("| --- |" + " --- |" * len(rows))
     for nm in names:
-        print(f"| {nm} | " + " | ".join(f"{r[1][nm][0]:.2f} / {r[1][nm][1]:.4f}" for r in rows) + " |")
+        cells = []
+        for r in rows:
+            p, q, sec = r[1][nm]
+            cells.append(f"{p:.2f} / {q:.4f}" + (f"; {sec:.2f} s" if math.isfinite(sec) else ""))
+        print(f"| {nm} | " + " | ".join(cells) + " |")
     margins = []
-    for motion, res, _, _ in rows:
+    for motion, res in rows:
         best = max((v[0], k) for k, v in res.items() if k.startswith("tv-smear"))
         others = max(v[0] for k, v in res.items() if not k.startswith("tv-smear"))
-        margins.append(f"{motion}: best tv-smear ({best[1]}) {best[0] - res['(c) ffmpeg minterpolate+tmix'][0]:+.2f} dB "
-                       f"over (c), {best[0] - others:+.2f} dB over the best peer")
+        dflt = res["tv-smear defaults (mode plate, linear)"][0]
+        margins.append(f"{motion}: defaults {dflt - res['(c) ffmpeg minterpolate+tmix'][0]:+.2f} dB over (c), "
+                       f"{dflt - others:+.2f} dB over the best peer; best tv-smear ({best[1]}) "
+                       f"{best[0] - others:+.2f} dB over the best peer")
     print("\n" + "\n".join(margins))
     print("\n## speed: 640x480 colour, seconds per frame (ratio to ffmpeg minterpolate+tmix)\n")
-    print("| scene | tv-smear linear | tv-smear spline | ffmpeg minterpolate+tmix |")
-    print("| --- | --- | --- | --- |")
-    for name, lin, spl, tff in speed(a.out, a.quick):
-        print(f"| {name} | {lin:.3f} ({lin / tff:.2f}x) | {spl:.3f} ({spl / tff:.2f}x) | {tff:.3f} |")
+    print("| scene | tv-smear linear | tv-smear spline | ffmpeg minterpolate+tmix | mode plate (once) |")
+    print("| --- | --- | --- | --- | --- |")
+    sp = speed(a.out, a.quick)
+    for name, lin, spl, tff, tpl in sp:
+        print(f"| {name} | {lin:.3f} ({lin / tff:.2f}x) | {spl:.3f} ({spl / tff:.2f}x) | {tff:.3f} | {tpl:.3f} |")
     rc = real_clip(a.out)
     if rc is None:
         print("\nreal clip: ../shared/data/highspeed_video/mit_vidmag/guitar.mp4 absent, skipped")
@@ -243,6 +312,16 @@ def main(argv=None):
         shape, per, changed = rc
         print(f"\nreal clip guitar.mp4 (every 20th frame, {shape[0]} frames {shape[2]}x{shape[1]}): {per:.3f} s per "
               f"frame, {100 * changed:.1f}% of samples changed; still: {a.out}/guitar_still_in_out.png")
+    if a.plot:
+        pts = [Point(nm, v[2], v[0], nm.startswith("tv-smear"), motion) for motion, res in rows
+               for nm, v in res.items() if not nm.startswith("(a)") and not nm.startswith("(b)")]
+        bars = [Point(f"{'tv-smear ' + p if p else 'ffmpeg'}: {name.split(' (')[0]}", v, ours=bool(p))
+                for name, lin, spl, tff, _ in sp for p, v in (("linear", lin), ("spline", spl), ("", tff))]
+        out = plot_panels([scatter_panel(pts, "seconds per frame", "PSNR dB (higher is better)",
+                                         f"accuracy, {w}x{h}", logy=False),
+                           bars_panel(bars, "seconds per frame, 640x480 (goal 0.5)", "speed", goal=0.5)],
+                          a.plot, "tv-smear beside ffmpeg minterpolate+tmix")
+        print(f"\nplot: {out}")
 
 
 if __name__ == "__main__":

@@ -28,8 +28,13 @@ echo "2. from the same take: spline loci (arcs) with a 270-degree shutter, and c
 tv-smear -q -i "$out/stills.tvf" --path spline --shutter 270deg -o "$out/spline.tvf"
 tv-smear -q -i "$out/stills.tvf" --shutter 1 --weight comet:head=end,decay=4 -o "$out/comet.tvf"
 
-echo "3. for viewing: sRGB MP4s through ffmpeg, and PNG stills of frame 8"
-for name in stills smear spline comet; do
+echo "3. the paper's literal choices beside the defaults: the median plate, the plate behind moving pixels, Eq. 4"
+echo "   on the moving image only (defaults: the mode plate, the neighbours' background, both matches checked)"
+tv-smear -q -i "$out/stills.tvf" --shutter 0.5 --background median --fill plate --match moving \
+    -o "$out/paper.tvf"
+
+echo "4. for viewing: sRGB MP4s through ffmpeg, and PNG stills of frame 8"
+for name in stills smear spline comet paper; do
     tv-convert -i "$out/$name.tvf" --dtype uint8 --gamma srgb --format y4m \
         | "$ffmpeg" -v error -y -f yuv4mpegpipe -i - -pix_fmt yuv420p "$out/$name.mp4"
     tv-convert -i "$out/$name.tvf" --frames 8 --dtype uint8 --gamma srgb -o "$out/$name.png"

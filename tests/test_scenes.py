@@ -457,6 +457,20 @@ def test_stopmotion_poses_stills_and_rigid_motion():
     assert blur.shape == (240, 256) and np.abs(blur - scene.still(k)).max() > 0.01
 
 
+def test_stopmotion_without_puppets_is_the_static_set():
+    """puppets=0 (the clean plate) renders exactly the set layer of the scene with puppets, at any time and
+    over any exposure (no motion: the exposure is the still)."""
+    full = get_scene("stopmotion", width=96, height=72, fps=24.0, motion="mixed", color=True)
+    empty = get_scene("stopmotion", width=96, height=72, fps=24.0, motion="mixed", color=True, puppets=0)
+    assert len(empty.layers) == 1 and empty.poses(3).shape == (0, 3)
+    ref = get_scene("stopmotion", width=96, height=72, fps=24.0, motion="mixed", color=True)
+    ref.layers = ref.layers[:1]  # the scene with its puppets removed
+    for t in (0.0, 0.3):
+        np.testing.assert_array_equal(empty.render(t), ref.render(t))
+    assert np.abs(full.render(0.3) - empty.render(0.3)).max() > 0.05  # the puppets are there otherwise
+    np.testing.assert_allclose(empty.blurred(5, 0.02), ref.render(0.0), atol=1e-6)
+
+
 def test_fan_speed_profile():
     scene = get_scene("fan", rps=20, rest=0.25, up=1.0, hold=1.0, down=1.0)
     t = np.linspace(0.0, 6.5, 6501)

@@ -216,8 +216,11 @@ def test_rigid_match_recovers_a_known_rotation_and_translation():
                    [0.0, wrap_half_turn(blobs_b[0].theta - blobs[0].theta)])
     assert r.score > 0.9
     assert abs(math.degrees(r.phi) - 17) < 0.5
-    px, py = r.apply([blobs[0].cx], [blobs[0].cy])
-    assert math.hypot(px[0] - tx - (blobs[0].cx - cx) * 0, py[0] - ty) < 0.35 + abs(blobs[0].cx - cx) * 0.02
+    # the blob's centroid goes where the known motion x' = R (x - c) + c' takes it
+    bx, by = blobs[0].cx, blobs[0].cy
+    ex, ey = c * (bx - cx) - s * (by - cy) + tx, s * (bx - cx) + c * (by - cy) + ty
+    px, py = r.apply([bx], [by])
+    assert math.hypot(px[0] - ex, py[0] - ey) < 0.35, (px[0] - ex, py[0] - ey)
 
 
 def test_rotated_template_against_scipy_rotate():

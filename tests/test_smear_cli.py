@@ -174,3 +174,39 @@ def test_example_pipeline_runs_on_small_input(tmp_path):
         assert (tmp_path / "ex" / f"{name}.png").stat().st_size > 0
     _, spline, metas = read_all(tmp_path / "ex" / "spline.tvf")
     assert metas[0].t_end - metas[0].t_start == pytest.approx(0.75 / 24)
+
+
+ROTATE_SHORT = ("rotate: the puppets turn in place and their texture is close to the set's, so the threshold keeps "
+                "only fragments of them (even against a clean plate) and their rigid motion is poorly determined; "
+                "the true blur is small (the stills are at 70.8 dB) and the defaults reach about 67 dB")
+
+
+@pytest.mark.parametrize("motion", [
+    "mixed",
+    pytest.param("translate", marks=pytest.mark.stress),
+    pytest.param("arc", marks=pytest.mark.stress),
+    pytest.param("rotate", marks=[pytest.mark.stress, pytest.mark.xfail(reason=ROTATE_SHORT, strict=True)]),
+])
+def test_defaults_beat_the_sharp_input_on_default_stopmotion(tv, tmp_path, motion):
+    """With every default (mode plate, both matches, photometric check, the neighbours' background as the
+    fill), the output is closer to the scene's true blur than the sharp stills are, by 1 dB (the lead's
+    regression: 50 vs 58 dB on mixed). ``mixed`` in every run; the other motions with ``make stress``."""
+    from tvtools.scenes import get_scene
+    from tvtools.smear.metrics import psnr
+
+    w, hh, n, fps = 320, 240, 24, 24.0
+    inp, out = tmp_path / "sm.tvf", tmp_path / "sms.tvf"
+    r = run([tv("tv-capture"), "-q", "--scene", "stopmotion", "--param", "fps=24", "--param", f"motion={motion}",
+             "--size", f"{w}x{hh}", "--fps", "24", "--exposure", "0.1ms", "--frames", str(n), "--dtype", "uint16",
+             "-o", str(inp)])
+    assert r.returncode == 0, r.stderr.decode()
+    r = run([tv("tv-smear"), "-q", "-i", str(inp), "-o", str(out)])
+    assert r.returncode == 0, r.stderr.decode()
+    _, sharp, _ = read_all(inp)
+    _, blur, _ = read_all(out)
+    sc = get_scene("stopmotion", width=w, height=hh, fps=fps, motion=motion)
+    ev = range(4, 20)
+    true = np.stack([sc.blurred(k, 0.5 / fps) for k in ev]).reshape(len(ev), hh, w)
+    a = np.asarray(sharp, np.float64)[list(ev)].reshape(true.shape) / 65535
+    b = np.asarray(blur, np.float64)[list(ev)].reshape(true.shape) / 65535
+    assert psnr(b, true) > psnr(a, true) + 1.0, (psnr(b, true), psnr(a, true))

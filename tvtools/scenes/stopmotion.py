@@ -140,7 +140,8 @@ class StopMotion(LayeredScene):
     summary = "003's stop motion: rigid textured puppets posed per frame over a static set; true motion blur"
     PARAMS = LAYER_PARAMS + (
         Param("fps", "float", 12.0, "animation frame rate: one pose every 1/fps s", minimum=1e-6),
-        Param("puppets", "int", 2, "number of puppets", minimum=1, maximum=8),
+        Param("puppets", "int", 2, "number of puppets (0: the set alone, the clean plate)", minimum=0,
+              maximum=8),
         Param("step", "float", 6.0, "RMS translation between frames in pixels", minimum=0.0),
         Param("turn", "float", 8.0, "RMS rotation between frames in degrees", minimum=0.0),
         Param("interp", "choice", "cubic", "motion between poses", choices=("cubic", "linear")),
@@ -186,6 +187,8 @@ class StopMotion(LayeredScene):
 
         A puppet point u (object coordinates) is at R(theta) u + (tx, ty) in the image.
         """
+        if not self.keys:
+            return np.zeros((0, 3))
         return np.stack([kf.key(np.float64(k)) for kf in self.keys])
 
     def still(self, k, *, roi=None) -> np.ndarray:

@@ -8,7 +8,8 @@ from __future__ import annotations
 
 import math
 
-from numba import njit
+import numpy as np
+from numba import njit, prange
 
 #: least sub-steps of a comet-weighted half (the midpoint rule of the exponential)
 COMET_MIN = 16
@@ -85,3 +86,33 @@ def splat_half(xs, ys, colours, seg, h, dt, kind, head_end, decay, forward, fg, 
                     occ[qy, qx] += w
                     for ch in range(C):
                         acc[qy, qx, ch] += w * colours[i, ch]
+
+
+@njit(cache=True, parallel=True)
+def mode_plate(gray, data, tol, out):
+    """Per-pixel mode of a stack (see :func:`tvtools.smear.background.mode_plate_reference`).
+
+    gray (N, P) float32, data (N, P, C) float32, tol >= 0, out (P, C) float32 (written)."""
+
+    n, npx = gray.shape
+    nc = data.shape[2]
+    for p in prange(npx):  # noqa: B007
+        v = gray[:, p].copy()
+        order = np.argsort(v, kind="mergesort")
+        sv = v[order]
+        best = 0
+        bk = 0
+        j = 0
+        for k in range(n):
+            if j < k:
+                j = k
+            while j < n and sv[j] - sv[k] <= tol:
+                j += 1
+            if j - k > best:
+                best = j - k
+                bk = k
+        for c in range(nc):
+            acc = 0.0
+            for r in range(bk, bk + best):
+                acc += data[order[r], p, c]
+            out[p, c] = acc / best

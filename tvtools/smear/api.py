@@ -28,7 +28,7 @@ from tvtools.frames.errors import UserError
 from . import background as bg
 from .blobs import Blob, find_blobs, grow_labels
 from .correction import corrected, correction_flow, predict
-from .matching import track_blobs
+from .matching import residual, track_blobs
 from .paths import PATHS, tangents
 from .splat import Weight, compose, parse_weight, splat
 
@@ -36,6 +36,8 @@ REFINE = ("none", "fast", "balanced", "accurate")
 
 #: automatic foreground: only blobs matched at least this well give evidence of occluders
 FG_SCORE = 0.6
+#: the static image S behind moving pixels (see Smearer._fill)
+FILLS = ("neighbours", "plate", "frame")
 
 
 class InputError(UserError, ValueError):
@@ -62,6 +64,10 @@ class SmearParams:
         Pixels each blob is grown by before it moves (its soft outline, which the threshold misses).
     min_score : float
         A blob whose best NCC is below this has no match (its motion comes from the other side).
+    search : int
+        Largest displacement of a blob between frames, px: the template search is local to its bounding
+        box widened by this, with rotation candidates from the next frame's blobs that close and of
+        similar area (within a factor 4); 0: the global search over the whole next frame (the paper).
     ncc : {"zero-mean", "plain"}
         Normalised cross-correlation with means removed, or Eq. 4 as printed.
     refine : {"fast", "balanced", "accurate", "none"}
@@ -72,11 +78,19 @@ class SmearParams:
         ``box`` or ``comet[:head=end|start][,decay=D]``.
     foreground : None, "auto" or ndarray (H, W) bool
         Occluders that moving pixels are not smeared over.
-    fill : {"plate", "frame"}
-        Static pixel for the time a moving pixel's own position is not visited: the background plate
-        (what the object uncovers) or the frame itself.
+    fill : {"neighbours", "plate", "frame"}
+        Static pixel for the time a moving pixel's own position is not visited (what the object uncovers):
+        the background as the previous or next frame shows it there, else the frame (``neighbours``); the
+        background plate (Sec. 3.2 as printed); or the frame itself.
     min_motion : float
         Pixels moving less than this (px) in both directions are static (copied).
+    match : {"frame", "moving"}
+        Template matching against the next frame itself with the masked NCC (only the blob's pixels count),
+        near its moving pixels; or against its moving image (Eq. 4 literally: zero outside moving pixels).
+    max_residual : float
+        Photometric check of every blob's motion, as a fraction of ``value_range``: the median
+        |a(x) - b(x')| over the blob's pixels must be below this and below that of no motion, else the
+        motion is unknown (from the other side); a blob that no motion explains better is static.
     engine : {"numba", "numpy"}
         Eq. 5 kernel or its numpy reference.
     threads : int or None
@@ -90,13 +104,16 @@ class SmearParams:
     min_area: int = 16
     grow: int = 1
     min_score: float = 0.5
+    search: int = 128
     ncc: str = "zero-mean"
     refine: str = "fast"
     max_correction: float = 8.0
     weight: Weight | str = "box"
     foreground: object = None
-    fill: str = "plate"
+    fill: str = "neighbours"
     min_motion: float = 0.05
+    match: str = "frame"
+    max_residual: float = 0.02
     engine: str = "numba"
     threads: int | None = None
 
@@ -113,14 +130,20 @@ class SmearParams:
             raise InputError(f"ncc must be zero-mean or plain, got {self.ncc!r}")
         if self.refine not in REFINE:
             raise InputError(f"refine must be one of {', '.join(REFINE)}, got {self.refine!r}")
-        if self.fill not in ("plate", "frame"):
-            raise InputError(f"fill must be plate or frame, got {self.fill!r}")
+        if self.fill not in FILLS:
+            raise InputError(f"fill must be one of {', '.join(FILLS)}, got {self.fill!r}")
         if self.min_area < 1 or self.grow < 0:
             raise InputError("min_area must be >= 1 and grow >= 0")
+        if self.search < 0:
+            raise InputError(f"search must be >= 0 px, got {self.search}")
         if not (-1 <= self.min_score <= 1):
             raise InputError(f"min_score must be in [-1, 1], got {self.min_score}")
         if not (math.isfinite(self.max_correction) and self.max_correction >= 0):
             raise InputError("max_correction must be >= 0")
+        if self.match not in ("frame", "moving"):
+            raise InputError(f"match must be frame or moving, got {self.match!r}")
+        if not (math.isfinite(self.max_residual) and self.max_residual > 0):
+            raise InputError(f"max_residual must be > 0, got {self.max_residual}")
         if self.engine not in ("numba", "numpy"):
             raise InputError(f"engine must be numba or numpy, got {self.engine!r}")
         if isinstance(self.weight, str):
@@ -136,6 +159,9 @@ class Stats:
     blobs: int = 0
     matched: int = 0
     moving_pixels: int = 0
+    verified: int = 0
+    static_blobs: int = 0
+    rejected: int = 0
     seconds: dict = field(default_factory=lambda: dict(segment=0.0, track=0.0, correct=0.0, smear=0.0))
     scores: list = field(default_factory=list)
 
@@ -252,12 +278,28 @@ class Smearer:
         if not a.blobs:
             return dest
         t0 = time.perf_counter()
-        rigids = track_blobs(a.gray, a.labels0, a.blobs, b.moving_image, b.blobs, plain=self.p.ncc == "plain",
-                             min_score=self.p.min_score)
+        kw = dict(plain=self.p.ncc == "plain", min_score=self.p.min_score, radius=self.p.search)
+        silhouette = track_blobs(a.gray, a.labels0, a.blobs, b.moving_image, b.blobs, **kw)
+        rigids = silhouette
+        lab = a.labels[a.ys, a.xs]
+        if self.p.match == "frame":
+            # both matches, Eq. 4 on the moving image (the silhouette counts: flat blobs) and the masked NCC
+            # on the frame (only the blob's texture counts: fragments, occlusion); per blob the one whose
+            # motion explains frame b best (median |a(x) - b(x')| over the blob's thresholded pixels)
+            masked = track_blobs(a.gray, a.labels0, a.blobs, b.moving_image, b.blobs, gray_b=b.gray, **kw)
+            core = a.labels0[a.ys, a.xs] > 0
+            rigids = []
+            for blob, rs, rm in zip(a.blobs, silhouette, masked, strict=True):
+                if rs is None or rm is None:
+                    rigids.append(rs if rm is None else rm)
+                    continue
+                chk = (lab == blob.label) & core
+                xs, ys = a.xs[chk], a.ys[chk]
+                res = [residual(a.gray, ys, xs, b.gray, np.stack(r.apply(xs, ys), -1)) for r in (rs, rm)]
+                rigids.append(rm if res[1] < res[0] or not math.isfinite(res[0]) else rs)
         self.stats.blobs += len(a.blobs)
         self.stats.matched += sum(r is not None for r in rigids)
         self.stats.scores += [r.score for r in rigids if r is not None]
-        lab = a.labels[a.ys, a.xs]
         for blob, r in zip(a.blobs, rigids, strict=True):
             if r is None:
                 continue
@@ -266,20 +308,54 @@ class Smearer:
             dest[sel, 0], dest[sel, 1] = dx, dy
         t1 = time.perf_counter()
         self.stats.seconds["track"] += t1 - t0
+        rigid_dest = dest
         if any(r is not None for r in rigids) and (self.p.refine != "none" or self.auto_fg):
             pred, covered = predict(a.gray, self.plate_gray, a.labels, a.blobs, rigids)
             if self.p.refine != "none":
                 flow = correction_flow(pred, b.gray, (covered > 0) | (b.labels > 0), preset=self.p.refine,
                                        max_motion=max(self.p.max_correction, 1.0), threads=self.p.threads)
                 ok = np.isfinite(dest[:, 0])
+                rigid_dest = dest.copy()
                 cx, cy = corrected(dest[ok, 0], dest[ok, 1], flow, limit=self.p.max_correction)
                 dest[ok, 0], dest[ok, 1] = cx, cy
             if self.auto_fg:
-                sure = [r if r is not None and r.score >= FG_SCORE else None for r in rigids]
+                # occluder evidence from the confident Eq. 4 matches (silhouette and texture)
+                sure = [r if r is not None and r.score >= FG_SCORE else None for r in silhouette]
                 if any(r is not None for r in sure):
                     pred_s, cov_s = predict(a.gray, self.plate_gray, a.labels, a.blobs, sure)
                     self._foreground_evidence(pred_s, cov_s, b)
             self.stats.seconds["correct"] += time.perf_counter() - t1
+        return self._verify(a, b, dest, rigid_dest, rigids)
+
+    def _verify(self, a: _Frame, b: _Frame, dest, rigid_dest, rigids) -> np.ndarray:
+        """The photometric check of each blob's motion (``max_residual``), on the blob's own (thresholded)
+        pixels: the flow-corrected motion, else the rigid one, must explain frame b within the tolerance
+        and better than no motion; a blob that no motion explains best is static (destination = itself);
+        otherwise the motion is unknown (NaN)."""
+        tol = self.p.max_residual * self.range
+        lab = a.labels[a.ys, a.xs]
+        core = a.labels0[a.ys, a.xs] > 0
+        p0 = np.stack([a.xs, a.ys], -1).astype(np.float64)
+        for blob, r in zip(a.blobs, rigids, strict=True):
+            sel = lab == blob.label
+            chk = sel & core
+            ys, xs = a.ys[chk], a.xs[chk]
+            r0 = residual(a.gray, ys, xs, b.gray, p0[chk])
+            best, rb = None, math.inf
+            if r is not None:
+                for cand in ((dest, rigid_dest) if rigid_dest is not dest else (dest,)):
+                    rr = residual(a.gray, ys, xs, b.gray, cand[chk])
+                    if rr < rb:
+                        best, rb = cand, rr
+            if best is not None and rb <= tol and not (r0 <= rb):
+                dest[sel] = best[sel]
+                self.stats.verified += 1
+            elif math.isfinite(r0) and r0 <= tol:
+                dest[sel] = p0[sel]          # nothing moved: static
+                self.stats.static_blobs += 1
+            else:
+                dest[sel] = np.nan           # no motion explains it: unknown
+                self.stats.rejected += int(r is not None)
         return dest
 
     def _foreground_evidence(self, pred, covered, b: _Frame) -> None:
@@ -351,13 +427,34 @@ class Smearer:
               occ, engine=self.p.engine)
         mov = np.zeros((H, W), bool)
         mov[ys, xs] = True
-        if self.p.fill == "plate":
-            static = np.where(mov[..., None], self.plate, f.data)
-        else:
-            static = f.data
+        static = self._fill(f, prv, nxt, mov)
         out = compose(f.data, static, acc, occ, mov, s, dtype=np.float64)
         self.stats.seconds["smear"] += time.perf_counter() - t0
         return self._cast(out, f.data, (occ > 0) | mov), f.t
+
+    def _fill(self, f: _Frame, prv: _Frame | None, nxt: _Frame | None, mov: np.ndarray) -> np.ndarray:
+        """The static image S of Sec. 3.2 (what a moving pixel shows for the rest of the shutter): the
+        background plate I_b at moving pixels (``fill="plate"``, the paper), the frame itself (``"frame"``),
+        or (``"neighbours"``) what the previous or next frame shows at that pixel where it is static there
+        (no moving pixel of theirs: the background observed, not estimated; the mean of both when both
+        are), else the frame itself (the pixel is covered in both neighbours: the object's own interior,
+        or a part of it that the threshold missed, stays there)."""
+        if self.p.fill == "frame":
+            return f.data
+        if self.p.fill == "plate":
+            return np.where(mov[..., None], self.plate, f.data)
+        static = f.data.copy()
+        if self.p.fill == "neighbours":
+            acc = np.zeros(f.data.shape, np.float64)
+            cnt = np.zeros(f.data.shape[:2], np.int32)
+            for nb in (prv, nxt):
+                if nb is not None:
+                    vis = mov & ~nb.mask & (nb.labels == 0)
+                    acc[vis] += nb.data[vis]
+                    cnt += vis
+            seen = cnt > 0
+            static[seen] = acc[seen] / cnt[seen][:, None]
+        return static
 
     def _chain(self, nb: _Frame | None, which: str, pts: np.ndarray) -> np.ndarray | None:
         """Positions two frames away: the neighbour's own motion looked up at ``pts`` (nearest pixel)."""
@@ -428,7 +525,7 @@ class Smearer:
         return out
 
 
-def smear(frames, times, shutter: float, *, background=None, **params) -> np.ndarray:
+def smear(frames, times, shutter: float, *, background=None, plate: str = "mode", **params) -> np.ndarray:
     """Motion blur for stop-motion frames (paper 003).
 
     Parameters
@@ -440,7 +537,10 @@ def smear(frames, times, shutter: float, *, background=None, **params) -> np.nda
     shutter : float
         The virtual shutter s in seconds, centred on each frame's time.
     background : array_like (H, W[, C]), optional
-        The clean background plate; default the per-pixel temporal median of ``frames``.
+        The clean background plate; default estimated from ``frames`` by ``plate``.
+    plate : {"mode", "median"}
+        The estimate: the per-pixel temporal mode (default) or median
+        (:func:`tvtools.smear.background.estimate_plate`).
     **params
         Any :class:`SmearParams` field (``path``, ``threshold``, ``weight``, ``foreground`` ...).
 
@@ -470,7 +570,12 @@ def smear(frames, times, shutter: float, *, background=None, **params) -> np.nda
         raise InputError(f"{arr.shape[0]} frames but {times.size} times")
     if not np.isfinite(arr).all():
         raise InputError(f"{int((~np.isfinite(arr)).sum())} NaN/Inf samples in the frames")
-    plate = bg.median_plate(arr) if background is None else np.asarray(background)
+    if background is None:
+        vr = params.get("value_range")
+        plate = bg.estimate_plate(arr, plate, threshold=params.get("threshold", bg.DEFAULT_THRESHOLD),
+                                  value_range=vr if vr is not None else default_range(arr.dtype))
+    else:
+        plate = np.asarray(background)
     if plate.shape != arr.shape[1:]:
         raise InputError(f"the background is {plate.shape}, a frame {arr.shape[1:]}")
     sm = Smearer(plate, SmearParams(shutter=float(shutter), **params), dtype=arr.dtype)

@@ -54,12 +54,15 @@ class Options:
     min_area: int
     grow: int
     min_score: float
+    search: int
     ncc: str
     refine: str
     max_correction: float
     weight: str
     foreground: str
     fill: str
+    match: str
+    max_residual: float
     linearize: str
     engine: str
     threads: int | None
@@ -177,7 +180,11 @@ def run_smear(o: Options) -> None:
         shape = h.shape if len(h.shape) == 3 else h.shape + (1,)
         buffered = []
         plate = None
-        if o.background != "median":
+        vr0 = float(h.white_level - h.black_level) if h.white_level > h.black_level else None
+        if vr0 is None or lin.t is not None:
+            vr0 = 1.0 if (lin.t is not None or np.dtype(h.np_dtype).kind == "f") else float(
+                np.iinfo(h.np_dtype).max)
+        if o.background not in ("median", "mode"):
             plate = read_image(o.background, "--background", shape)
             plate = lin.decode(plate)
         elif o.input != "-":
@@ -187,8 +194,8 @@ def run_smear(o: Options) -> None:
                 for f in r1:
                     sampler.add(lin.decode(f.data))
             if sampler.seen:
-                plate = sampler.plate()
-                log(f"background: median of {len(sampler.frames)} of {sampler.seen} frames")
+                plate = sampler.plate(o.background, threshold=o.threshold, value_range=vr0)
+                log(f"background: {o.background} of {len(sampler.frames)} of {sampler.seen} frames")
         else:
             # a pipe: the median over the first frames, which are held and then processed
             while len(buffered) < o.median_frames:
@@ -197,10 +204,11 @@ def run_smear(o: Options) -> None:
                     break
                 buffered.append(f)
             if buffered:
-                from .background import median_plate
+                from .background import estimate_plate
 
-                plate = median_plate([lin.decode(f.data) for f in buffered])
-                log(f"background: median of the first {len(buffered)} frames")
+                plate = estimate_plate([lin.decode(f.data) for f in buffered], o.background, threshold=o.threshold,
+                                       value_range=vr0)
+                log(f"background: {o.background} of the first {len(buffered)} frames")
         foreground = None
         if o.foreground == "auto":
             foreground = "auto"
@@ -231,15 +239,17 @@ def run_smear(o: Options) -> None:
         s = parse_shutter(o.shutter, period)
         value_range = float(h.white_level - h.black_level) if h.white_level > h.black_level else None
         params = SmearParams(shutter=s, path=o.path, threshold=o.threshold, value_range=value_range,
-                             min_area=o.min_area, grow=o.grow, min_score=o.min_score, ncc=o.ncc, refine=o.refine,
+                             min_area=o.min_area, grow=o.grow, min_score=o.min_score, search=o.search, ncc=o.ncc,
+                             refine=o.refine,
                              max_correction=o.max_correction, weight=weight, foreground=foreground, fill=o.fill,
-                             engine=o.engine, threads=o.threads)
+                             match=o.match, max_residual=o.max_residual, engine=o.engine, threads=o.threads)
         if plate is None:
             plate = lin.decode(first.data).astype(np.float64)
         sm = Smearer(plate, params, dtype=np.float64 if lin.t is not None else h.np_dtype)
         out_h = h.with_history("tv-smear", {"shutter_s": s, "shutter": o.shutter, "path": o.path,
                                             "threshold": o.threshold, "weight": weight.spec(), "refine": o.refine,
-                                            "fill": o.fill, "background": o.background,
+                                            "fill": o.fill, "match": o.match, "max_residual": o.max_residual,
+                                            "background": o.background,
                                             "foreground": o.foreground})
         pending = {}
         t_start = time.perf_counter()
@@ -283,8 +293,9 @@ def run_smear(o: Options) -> None:
                    "an angle (270deg) or a duration (20ms, 0.02s); at most 2 periods.")
 @click.option("--path", type=click.Choice(["linear", "spline"]), default="linear", show_default=True,
               help="Pixel loci between frames: straight, or Catmull-Rom through the neighbouring frames (arcs).")
-@click.option("--background", default="median", show_default=True, metavar="median|FILE",
-              help="Background plate: the temporal median, or an image/stream FILE (median of its frames).")
+@click.option("--background", default="mode", show_default=True, metavar="mode|median|FILE",
+              help="Background plate: the per-pixel temporal mode, the median, or an image/stream FILE "
+                   "(median of its frames).")
 @click.option("--median-frames", type=int, default=50, show_default=True, metavar="N",
               help="Frames in the median: spread over the whole input if it is a file, the first N of a pipe.")
 @click.option("--threshold", type=float, default=0.078, show_default=True, metavar="FRACTION",
@@ -295,6 +306,8 @@ def run_smear(o: Options) -> None:
               help="Grow each blob by PX pixels (its soft outline moves with it).")
 @click.option("--min-score", type=float, default=0.5, show_default=True,
               help="A blob whose best NCC is lower has no match (its motion comes from the other side).")
+@click.option("--search", type=int, default=128, show_default=True, metavar="PX",
+              help="Largest blob displacement between frames: the template search is local to it (0: global).")
 @click.option("--ncc", type=click.Choice(["zero-mean", "plain"]), default="zero-mean", show_default=True,
               help="Template matching score: zero-mean NCC, or the paper's Eq. 4 as printed.")
 @click.option("--refine", type=click.Choice(["fast", "balanced", "accurate", "none"]), default="fast",
@@ -305,8 +318,14 @@ def run_smear(o: Options) -> None:
               help="Shutter weighting: box, or comet[:head=end|start][,decay=D] for stylised streaks.")
 @click.option("--foreground", default="none", show_default=True, metavar="none|auto|FILE",
               help="Occluders moving pixels are not smeared over: none, detected (auto), or a mask image.")
-@click.option("--fill", type=click.Choice(["plate", "frame"]), default="plate", show_default=True,
-              help="Static pixel behind a moving pixel for the rest of the shutter: the plate or the frame.")
+@click.option("--match", type=click.Choice(["frame", "moving"]), default="frame", show_default=True,
+              help="Match each blob against the next frame (masked NCC) or its moving image (Eq. 4 literally).")
+@click.option("--max-residual", type=float, default=0.02, show_default=True, metavar="FRACTION",
+              help="Photometric check of each blob's motion: median |a(x) - b(x')| over its pixels at most this "
+                   "fraction of the range and below no motion's, else static or unknown.")
+@click.option("--fill", type=click.Choice(["neighbours", "plate", "frame"]), default="neighbours", show_default=True,
+              help="What a moving pixel uncovers for the rest of the shutter: the background as the previous or "
+                   "next frame shows it (else the frame), the plate, or the frame itself.")
 @click.option("--linearize", type=click.Choice(["auto", "yes", "no"]), default="auto", show_default=True,
               help="Smear in linear light when the header names a transfer curve (srgb, bt709, gamma G).")
 @click.option("--engine", type=click.Choice(["numba", "numpy"]), default="numba", show_default=True,
@@ -314,7 +333,8 @@ def run_smear(o: Options) -> None:
 @click.option("--threads", type=int, default=None, help="Numba threads of the flow correction.")
 @common_options
 def cli(input_, output, format_, input_format, shutter, path, background, median_frames, threshold, min_area, grow,
-        min_score, ncc, refine, max_correction, weight, foreground, fill, linearize, engine, threads, quiet, debug):
+        min_score, search, ncc, refine, max_correction, weight, foreground, match, max_residual, fill, linearize,
+        engine, threads, quiet, debug):
     """Image-based motion blur for stop-motion footage: track the moving
     blobs between frames and smear each moving pixel along its locus for a
     virtual shutter (Brostow and Essa). One output frame per input frame."""
@@ -328,6 +348,10 @@ def cli(input_, output, format_, input_format, shutter, path, background, median
         raise UserError("--min-score must be in [-1, 1]")
     if not (math.isfinite(max_correction) and max_correction >= 0):
         raise UserError("--max-correction must be >= 0")
+    if search < 0:
+        raise UserError("--search must be >= 0 (0: the whole frame)")
+    if not (math.isfinite(max_residual) and max_residual > 0):
+        raise UserError("--max-residual must be > 0")
     if threads is not None and threads < 1:
         raise UserError("--threads must be at least 1")
     from .splat import parse_weight
@@ -338,8 +362,9 @@ def cli(input_, output, format_, input_format, shutter, path, background, median
         raise UserError("refusing to write binary frames to a terminal; use -o FILE or a pipe")
     run_smear(Options(input=input_, output=output, format=format_, input_format=input_format, shutter=shutter,
                       path=path, background=background, median_frames=median_frames, threshold=threshold,
-                      min_area=min_area, grow=grow, min_score=min_score, ncc=ncc, refine=refine,
-                      max_correction=max_correction, weight=weight, foreground=foreground, fill=fill,
+                      min_area=min_area, grow=grow, min_score=min_score, search=search, ncc=ncc, refine=refine,
+                      max_correction=max_correction, weight=weight, foreground=foreground, fill=fill, match=match,
+                      max_residual=max_residual,
                       linearize=linearize, engine=engine, threads=threads, quiet=quiet))
 
 

@@ -71,17 +71,28 @@ def rotated_template(source: np.ndarray, blob: Blob, phi: float) -> tuple[np.nda
     from scipy import ndimage
 
     c, s = math.cos(phi), math.sin(phi)
-    dx = blob.xs - blob.cx
-    dy = blob.ys - blob.cy
-    rx = c * dx - s * dy
-    ry = s * dx + c * dy
+    cx, cy = float(blob.cx), float(blob.cy)
+    dx = blob.xs - cx
+    dy = blob.ys - cy
+    rx = c * dx - s * dy + cx
+    ry = s * dx + c * dy + cy
+    # the grid sits on whole image pixels, so that phi = 0 samples the blob exactly (no interpolation)
     x0, x1 = math.floor(rx.min()) - 1, math.ceil(rx.max()) + 1
     y0, y1 = math.floor(ry.min()) - 1, math.ceil(ry.max()) + 1
     gy, gx = np.mgrid[y0 : y1 + 1, x0 : x1 + 1].astype(np.float64)
-    sx = c * gx + s * gy + blob.cx
-    sy = -s * gx + c * gy + blob.cy
+    gx -= cx
+    gy -= cy
+    sx = c * gx + s * gy + cx
+    sy = -s * gx + c * gy + cy
     t = ndimage.map_coordinates(source, [sy, sx], order=1, mode="constant", cval=0.0, prefilter=False)
-    return t.astype(np.float32), float(-y0), float(-x0)
+    return t.astype(np.float32), cy - y0, cx - x0
+
+
+def rotated_mask(blob: Blob, phi: float, shape) -> np.ndarray:
+    """The blob's support rotated like :func:`rotated_template` (same grid ``shape``): bool (h, w)."""
+    src = np.zeros((int(blob.ys.max()) + 2, int(blob.xs.max()) + 2), np.float32)
+    src[blob.ys, blob.xs] = 1.0
+    return rotated_template(src, blob, phi)[0] > 0.5
 
 
 def _box_sums(img: np.ndarray, h: int, w: int) -> np.ndarray:
@@ -92,14 +103,41 @@ def _box_sums(img: np.ndarray, h: int, w: int) -> np.ndarray:
     return ii[h:, w:] - ii[:-h, w:] - ii[h:, :-w] + ii[:-h, :-w]
 
 
-def ncc_map(image: np.ndarray, template: np.ndarray, *, plain: bool = False) -> np.ndarray:
+def ncc_map(image: np.ndarray, template: np.ndarray, *, plain: bool = False, mask=None) -> np.ndarray:
     """Normalised cross-correlation (Eq. 4) of ``template`` at every offset of a full correlation with
     ``image`` (both zero outside): array (H + h - 1, W + w - 1), element [i, j] for the template's
-    top-left pixel at (i - h + 1, j - w + 1). ``plain``: Eq. 4 as printed; else zero-mean."""
+    top-left pixel at (i - h + 1, j - w + 1). ``plain``: Eq. 4 as printed; else zero-mean.
+
+    ``mask`` (h, w) bool: only the template's support counts (masked NCC, Padfield 2010): the window's
+    sums run over the pixels under the mask, so the blob's own texture is compared with what the image
+    shows under it, whatever surrounds it."""
     from scipy.signal import fftconvolve
 
     h, w = template.shape
     t = template.astype(np.float64)
+    if mask is not None:
+        m = np.asarray(mask, np.float64)
+        n = float(m.sum())
+        if n < 1:
+            return np.zeros((image.shape[0] + h - 1, image.shape[1] + w - 1))
+        t = t * m
+        img = image.astype(np.float64)
+        mf = m[::-1, ::-1]
+        s1 = fftconvolve(img, mf, mode="full")
+        s2 = fftconvolve(img * img, mf, mode="full")
+        st = float(t.sum())
+        stt = float((t * t).sum())
+        num = fftconvolve(img, t[::-1, ::-1], mode="full")
+        if plain:
+            den = np.sqrt(np.maximum(s2, 0.0) * stt)
+        else:
+            num = num - s1 * st / n
+            den = np.sqrt(np.maximum(s2 - s1 * s1 / n, 0.0) * max(stt - st * st / n, 0.0))
+        tiny = 1e-6 * max(float(den.max()), 1e-30)
+        out = np.zeros_like(num)
+        ok = den > tiny
+        out[ok] = num[ok] / den[ok]
+        return np.clip(out, -1.0, 1.0)
     n = float(h * w)
     s1 = _box_sums(image, h, w)
     s2 = _box_sums(np.square(image, dtype=np.float64), h, w)
@@ -136,25 +174,49 @@ def _peak(m: np.ndarray) -> tuple[float, float, float]:
 
 
 class Target:
-    """The next frame's moving image (grayscale, zero outside moving pixels), ready to be searched."""
+    """The next frame, ready to be searched.
 
-    def __init__(self, moving_image: np.ndarray):
-        self.full = np.asarray(moving_image, np.float32)
-        nz = np.nonzero(self.full)
+    ``Target(moving_image)``: the paper's target, the grayscale with every non-moving pixel set to 0;
+    templates are matched against it as they are (silhouette and texture). ``Target(gray, moving=mask)``:
+    the next frame's grayscale itself, searched with the masked NCC (only the template's support counts)
+    at the placements that reach its moving pixels (their bounding box, widened by the template's size).
+    """
+
+    def __init__(self, image: np.ndarray, moving=None):
+        self.full = np.asarray(image, np.float32)
+        self.masked = moving is not None
+        #: (y0, y1, x0, x1) or None: the image region a global search may use (set per blob)
+        self.window = None
+        nz = np.nonzero(self.full if moving is None else moving)
         self.empty = nz[0].size == 0
         if not self.empty:
             self.y0, self.y1 = int(nz[0].min()), int(nz[0].max()) + 1
             self.x0, self.x1 = int(nz[1].min()), int(nz[1].max()) + 1
-            self.crop = self.full[self.y0 : self.y1, self.x0 : self.x1]
 
-    def search(self, template, oy, ox, *, plain=False):
-        """Global search: (score, cx', cy') where the template's centre lands best."""
-        m = ncc_map(self.crop, template, plain=plain)
+    def _crop(self, h, w):
+        if not self.masked:
+            y0, y1, x0, x1 = self.y0, self.y1, self.x0, self.x1
+        else:
+            H, W = self.full.shape
+            y0, x0 = max(self.y0 - h, 0), max(self.x0 - w, 0)
+            y1, x1 = min(self.y1 + h, H), min(self.x1 + w, W)
+        if self.window is not None:
+            wy0, wy1, wx0, wx1 = self.window
+            y0, y1, x0, x1 = max(y0, wy0), min(y1, wy1), max(x0, wx0), min(x1, wx1)
+        return self.full[y0:max(y1, y0), x0:max(x1, x0)], y0, x0
+
+    def search(self, template, oy, ox, *, plain=False, mask=None):
+        """Global search (within ``window`` if set): (score, cx', cy') where the template's centre lands
+        best; score -inf where the window holds nothing to search."""
         h, w = template.shape
+        crop, y0, x0 = self._crop(h, w)
+        if crop.size == 0:
+            return -math.inf, math.nan, math.nan
+        m = ncc_map(crop, template, plain=plain, mask=mask if self.masked else None)
         v, i, j = _peak(m)
-        return v, self.x0 + (j - w + 1) + ox, self.y0 + (i - h + 1) + oy
+        return v, x0 + (j - w + 1) + ox, y0 + (i - h + 1) + oy
 
-    def local(self, template, oy, ox, cx, cy, radius: int, *, plain=False):
+    def local(self, template, oy, ox, cx, cy, radius: int, *, plain=False, mask=None):
         """Search only translations within ``radius`` px of centre (cx, cy): (score, cx', cy')."""
         h, w = template.shape
         ty = int(round(cy - oy))  # top-left of the template at the expected centre
@@ -167,7 +229,8 @@ class Target:
         sy1, sx1 = min(wy0 + h + 2 * r, H), min(wx0 + w + 2 * r, W)
         if sy1 > sy0 and sx1 > sx0:
             win[sy0 - wy0 : sy1 - wy0, sx0 - wx0 : sx1 - wx0] = self.full[sy0:sy1, sx0:sx1]
-        m = ncc_map(win, template, plain=plain)[h - 1 : h + 2 * r, w - 1 : w + 2 * r]
+        m = ncc_map(win, template, plain=plain, mask=mask if self.masked else None)
+        m = m[h - 1 : h + 2 * r, w - 1 : w + 2 * r]
         v, i, j = _peak(m)
         return v, wx0 + j + ox, wy0 + i + oy
 
@@ -179,9 +242,14 @@ def track_blob(source: np.ndarray, blob: Blob, target: Target, angles, *, plain:
     if target.empty:
         return None
     best = None
-    for a in angles:
+
+    def tmpl(a):
         t, oy, ox = rotated_template(source, blob, a)
-        v, cx, cy = target.search(t, oy, ox, plain=plain)
+        return t, (rotated_mask(blob, a, t.shape) if target.masked else None), oy, ox
+
+    for a in angles:
+        t, m, oy, ox = tmpl(a)
+        v, cx, cy = target.search(t, oy, ox, plain=plain, mask=m)
         if best is None or v > best[0]:
             best = (v, a, cx, cy)
     v, a, cx, cy = best
@@ -190,15 +258,15 @@ def track_blob(source: np.ndarray, blob: Blob, target: Target, angles, *, plain:
         while step >= math.radians(0.25) - 1e-12:
             moved = False
             for cand in (a - step, a + step):
-                t, oy, ox = rotated_template(source, blob, cand)
-                vv, x, y = target.local(t, oy, ox, cx, cy, 3, plain=plain)
+                t, m, oy, ox = tmpl(cand)
+                vv, x, y = target.local(t, oy, ox, cx, cy, 3, plain=plain, mask=m)
                 if vv > v + 1e-6:
                     v, a, cx, cy, moved = vv, cand, x, y, True
                     break
             if not moved:
                 step *= 0.5
-        t, oy, ox = rotated_template(source, blob, a)
-        vv, x, y = target.local(t, oy, ox, cx, cy, 2, plain=plain)
+        t, m, oy, ox = tmpl(a)
+        vv, x, y = target.local(t, oy, ox, cx, cy, 2, plain=plain, mask=m)
         if vv >= v:
             v, cx, cy = vv, x, y
     return Rigid(float(a), blob.cx, blob.cy, float(cx), float(cy), float(v))
@@ -216,24 +284,52 @@ def candidate_angles(blob: Blob, others: list[Blob]) -> list[float]:
 
 def track_blobs(gray_a: np.ndarray, labels_a: np.ndarray, blobs_a: list[Blob], moving_b: np.ndarray,
                 blobs_b: list[Blob], *, plain: bool = False, min_score: float = 0.5,
-                refine_angle: bool = True) -> list[Rigid | None]:
+                refine_angle: bool = True, gray_b=None, radius: int = 0) -> list[Rigid | None]:
     """Rigid motion of every blob of frame a into frame b (None: no match scoring ``min_score``).
 
     ``gray_a``: frame a's grayscale; ``labels_a``: its blob labels; ``moving_b``: frame b's
     grayscale with non-moving pixels set to 0; ``blobs_b``: frame b's blobs (for the angles).
+    ``gray_b``: frame b's grayscale; given, each blob is searched in it with the masked NCC (only the
+    blob's own pixels count) near b's moving pixels, instead of in the moving image.
+    ``radius`` > 0 (px): the search is local, a blob's displacement at most ``radius`` px (the search
+    window: its bounding box widened by ``radius``; rotation candidates only from b's blobs whose centroid
+    is that close and whose area is within a factor 4); 0: the paper's global search.
     """
-    target = Target(moving_b)
+    target = Target(moving_b) if gray_b is None else Target(gray_b, moving=moving_b != 0)
     out: list[Rigid | None] = []
     for blob in blobs_a:
         y0, y1, x0, x1 = blob.bbox
         source = np.zeros_like(gray_a, dtype=np.float32)
         sel = labels_a[y0:y1, x0:x1] == blob.label
         source[y0:y1, x0:x1][sel] = gray_a[y0:y1, x0:x1][sel]
-        r = track_blob(source, blob, target, candidate_angles(blob, blobs_b), plain=plain,
-                       refine_angle=refine_angle)
+        others = blobs_b
+        if radius > 0:
+            R = int(radius)
+            others = [o for o in blobs_b if math.hypot(o.cx - blob.cx, o.cy - blob.cy) <= R + 0.5 * math.sqrt(
+                blob.area + o.area) and 0.25 <= o.area / blob.area <= 4.0]
+            target.window = (y0 - R, y1 + R, x0 - R, x1 + R)
+        angles = candidate_angles(blob, others)
+        r = track_blob(source, blob, target, angles, plain=plain, refine_angle=refine_angle)
         out.append(r if r is not None and r.score >= min_score else None)
     return out
 
 
-__all__ = ["Rigid", "Target", "candidate_angles", "ncc_map", "rotated_template", "track_blob", "track_blobs",
-           "wrap_half_turn"]
+def residual(gray_a: np.ndarray, ys, xs, gray_b: np.ndarray, dest) -> float:
+    """Photometric check of a motion: the median |a(x) - b(x')| over pixels (ys, xs) of frame a and their
+    destinations ``dest`` (n, 2) = (x', y') in frame b (bilinear; destinations outside b are left out;
+    NaN when none is inside). Units: the frames' intensities."""
+    from scipy import ndimage
+
+    dest = np.asarray(dest, np.float64)
+    ok = np.isfinite(dest[:, 0])
+    if not ok.any():
+        return math.nan
+    v = ndimage.map_coordinates(np.asarray(gray_b, np.float32), [dest[ok, 1], dest[ok, 0]], order=1,
+                                mode="constant", cval=np.nan, prefilter=False)
+    d = np.abs(gray_a[np.asarray(ys)[ok], np.asarray(xs)[ok]] - v)
+    d = d[np.isfinite(d)]
+    return float(np.median(d)) if d.size else math.nan
+
+
+__all__ = ["Rigid", "Target", "candidate_angles", "ncc_map", "residual", "rotated_mask", "rotated_template",
+           "track_blob", "track_blobs", "wrap_half_turn"]
