@@ -83,6 +83,10 @@ def run(cmd: click.Command, prog: str, argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     _state.update(prog=prog, debug="--debug" in argv, quiet="--quiet" in argv or "-q" in argv)
     _guard_pipe(cmd)
+    if not _state["debug"]:  # library warnings (warnings.warn) as the command's own one-line warnings
+        import warnings
+
+        warnings.showwarning = lambda message, *args, **kw: warn(str(message))
     try:
         cmd.main(args=argv, prog_name=prog, standalone_mode=False)
         return EXIT_OK
