@@ -172,8 +172,9 @@ def run_prefilter(o: Options) -> None:
                 for out in pf.finish():
                     w.write(out)
                 r.raise_error()
-            except UserError:
-                for out in pf.drain():  # frames already computed reach downstream before the error
+            except (UserError, KeyboardInterrupt):
+                # the outputs already being computed reach downstream before the error (or Ctrl-C)
+                for out in pf.drain():
                     w.write(out)
                 raise
             finally:
