@@ -59,25 +59,9 @@ def role_read(fmt: str, dtype: str, pipe: str, reuse: bool = False) -> None:
 
     count, t_first = 0, None
     if fmt == "raw":
-        from tvtools.frames.streams import enlarge_pipe
+        from _pipe import read_raw_frames
 
-        if pipe == "big":
-            enlarge_pipe(0)
-        buf = bytearray(W * H * np.dtype(dtype).itemsize)
-        mv = memoryview(buf)
-        f = os.fdopen(0, "rb", buffering=0, closefd=False)
-        while True:
-            got = 0
-            while got < len(buf):
-                r = f.readinto(mv[got:])
-                if not r:
-                    break
-                got += r
-            if got < len(buf):
-                break
-            count += 1
-            if t_first is None:
-                t_first = time.perf_counter()
+        count, t_first = read_raw_frames(W * H * np.dtype(dtype).itemsize, big_pipe=pipe == "big")
     else:
         from tvtools.frames import open_reader
 

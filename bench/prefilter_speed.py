@@ -83,25 +83,9 @@ def role_write(fmt: str, n: int, w: int, h: int) -> None:
 
 
 def role_read_raw(w: int, h: int) -> None:
-    from tvtools.frames.streams import enlarge_pipe
+    from _pipe import read_raw_frames
 
-    enlarge_pipe(0)
-    buf = bytearray(w * h)
-    mv = memoryview(buf)
-    f = os.fdopen(0, "rb", buffering=0, closefd=False)
-    count, t_first = 0, None
-    while True:
-        got = 0
-        while got < len(buf):
-            r = f.readinto(mv[got:])
-            if not r:
-                break
-            got += r
-        if got < len(buf):
-            break
-        count += 1
-        if t_first is None:
-            t_first = time.perf_counter()
+    count, t_first = read_raw_frames(w * h)
     print(count, time.perf_counter() - t_first)
 
 
