@@ -241,6 +241,16 @@ def test_one_reader_per_camera_and_index_timing():
         assert f.meta.t_start == pytest.approx((i // 4) * 0.005 + (i % 4) * 0.001)
 
 
+def test_zero_frames_give_an_empty_float_stream_and_a_warning():
+    rng = np.random.default_rng(11)
+    header, _, _ = simulate(rng.random((8, 3, 2)).astype(np.float32), FPS, codes=CODES4)
+    warns = []
+    h, it = reconstruct.reconstruct_stream([_ListReader(header, [])], reconstruct.ReconstructOptions(),
+                                           warn=warns.append)
+    assert list(it) == [] and any("no frames" in w for w in warns)
+    assert np.dtype(h.dtype) == np.float32 and (h.width, h.height) == (header.width, header.height)
+
+
 def test_wrong_code_tag_and_missing_camera_are_user_errors():
     rng = np.random.default_rng(10)
     hs = rng.random((40, 2, 2)).astype(np.float32)

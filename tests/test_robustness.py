@@ -331,7 +331,7 @@ SPECIAL: dict[tuple[str, str], Spec] = {
     ("tv-prefilter", "one-frame"): Spec("ok", ("no complete output frame",), frames=0),
     ("tv-codedsr simulate", "zero-frames"): Spec("ok", ("shorter than one frame time",), frames=0),
     ("tv-codedsr simulate", "one-frame"): Spec("ok", ("shorter than one frame time",), frames=0),
-    ("tv-codedsr reconstruct", "zero-frames"): Spec("error", ("no frames",)),
+    ("tv-codedsr reconstruct", "zero-frames"): Spec("ok", ("holds no frames",), frames=0),
     ("tv-codedsr reconstruct", "one-frame"): Spec("ok", ("incomplete frame time",), frames=0),
     ("tv-codedsr align", "zero-frames"): Spec("error", ("one view per camera",)),
     ("tv-codedsr align", "one-frame"): Spec("error", ("camera(s) 1", "one view per camera")),

@@ -572,8 +572,10 @@ def reconstruct_stream(readers: list, o: ReconstructOptions, warn=None, log=None
                             f"the first input's are {h0.width}x{h0.height}x{h0.channels}")
     stream = iter(_Inputs(readers))
     first = next(stream, None)
-    if first is None:
-        raise UserError("the input holds no frames")
+    if first is None:  # like the other commands: a finished, empty stream and a warning, not an error
+        warn("the input holds no frames: no output")
+        return (h0.with_history("tv-codedsr reconstruct", {"program": o.program}, dtype="float32", black_level=0.0,
+                                white_level=1.0), iter(()))
     program, codes, n = detect_program(h0, first[1], o)
     if len(readers) > 1 and len(readers) != n:
         raise UserError(f"{len(readers)} input files for {n} cameras")
