@@ -114,6 +114,50 @@ def test_kernel_matches_its_numpy_twin_and_serial_matches_parallel(precision, st
         assert rel_err(ra[:, slid] + 1j * ia[:, slid], rc[:, slid] + 1j * ic[:, slid]) < state_tol
 
 
+@pytest.mark.parametrize("precision,state_tol", [("single", 1e-6), ("double", 1e-12)])
+def test_whole_row_tiles_slide_in_place_and_match_the_numpy_twin(precision, state_tol):
+    """Tiles of whole rows are slid in the state arrays themselves (no copy): the kernel against its numpy
+    twin over two calls (the state carried between them, a re-anchoring in the second), with a static, a
+    non-finite and an active tile, integer and float samples."""
+    from tvtools.fourier import _kernels
+
+    rng = np.random.default_rng(8)
+    W, T = 16, 120
+    for dtype in (np.uint16, np.float32):
+        x = (rng.random((T, 12, 20)) * 3000).astype(dtype)
+        x[:, :4] = 700  # rows 0-3: a static tile
+        if dtype == np.float32:
+            x[70, 9, 3] = np.nan  # rows 8-11: non-finite in the second call
+        ring = x.reshape(T, -1)
+        results = []
+        for fn in (_kernels.sdft_chunk_serial, ref.sdft_chunk):
+            sd = SlidingDFT(x.shape[1:], x.dtype, window=W, bands="0-8", tile=(4, 20), _ring=ring,
+                            precision=precision)
+            p = sd.plan
+            outs, modes = [], []
+            for t0, n in ((0, 60), (60, 60)):
+                if t0:
+                    sd.stale[:] = True  # the second call re-anchors every tile exactly, in place
+                ends = np.arange(max(W - 1, t0), t0 + n, 5, dtype=np.int64)
+                out = np.zeros((len(ends), len(sd.bands), sd.npix), np.complex64)
+                mode = np.zeros(sd.ntiles, np.int8)
+                fn(ring, t0, n, W, p.bins, p.realbin, sd._ctab, sd._stab, p.idx, p.conj, p.weight, p.plain, ends,
+                   sd.re, sd.im, sd.stale, 0.0, dtype == np.float32, 4, 20, sd.row_len, 0.0, out.view(np.float32),
+                   mode)
+                outs.append(out)
+                modes.append(mode.copy())
+            results.append((outs, modes, sd.re.copy(), sd.im.copy()))
+        (a, ma, ra, ia), (c, mc, rc, ic) = results
+        for i in range(2):
+            np.testing.assert_array_equal(ma[i], mc[i])
+            finite = np.isfinite(c[i])
+            np.testing.assert_array_equal(np.isfinite(a[i]), finite)
+            assert rel_err(a[i][finite], c[i][finite]) < 1e-6
+        assert list(mc[0]) == [1, 0, 0] and list(mc[1]) == ([1, 0, 2] if dtype == np.float32 else [1, 0, 0])
+        slid = slice(4 * 20, 8 * 20)  # the active tile's state: the exact absolute-phase window sum
+        assert rel_err(ra[:, slid] + 1j * ia[:, slid], rc[:, slid] + 1j * ic[:, slid]) < state_tol
+
+
 def test_power_output_is_the_coefficients_magnitude_squared():
     """The kernel's power path (no rotation, float32) against numpy's |rfft|^2,
     with a black level and a taper, and against the kernel's numpy twin."""

@@ -63,6 +63,10 @@ RESYNC = RESYNC_BY_PRECISION["double"]
 #: Default tile (rows x samples per row): the unit of static detection and of
 #: the kernel's work; whole 256-sample row runs keep its memory traffic contiguous.
 TILE = (4, 256)
+#: Frames whose rows hold more than 256 and at most this many samples get tiles of whole rows instead
+#: (:func:`default_tile`): a whole-row tile is one contiguous span of the ring and of the state, so the kernel
+#: slides it in place, without copying its state in and out per chunk.
+WHOLE_ROW_TILE = 1024
 #: Below this many samples x frames per kernel call, run on one thread (a
 #: parallel launch costs milliseconds on a busy machine).
 PARALLEL_SAMPLES = 1 << 21
@@ -77,6 +81,7 @@ __all__ = [
     "RESYNC_BY_PRECISION",
     "TAPERS",
     "TILE",
+    "WHOLE_ROW_TILE",
     "BandPlan",
     "Editor",
     "SlidingDFT",
@@ -86,6 +91,7 @@ __all__ = [
     "band_plan",
     "band_power",
     "colour_code",
+    "default_tile",
     "dominant_band",
     "edit",
     "exact_dft",
@@ -268,6 +274,14 @@ def noise_threshold(frames: np.ndarray, factor: float = 8.0) -> float:
     return float(factor * 1.4826 * np.median(d) / np.sqrt(2.0))
 
 
+def default_tile(row_len: int) -> tuple[int, int]:
+    """The tile for frames of ``row_len`` samples per row (width times channels): :data:`TILE`, or whole rows
+    (about 1024 samples per tile) when ``256 < row_len <= WHOLE_ROW_TILE``."""
+    if TILE[1] < row_len <= WHOLE_ROW_TILE:
+        return (max(1, (TILE[0] * TILE[1]) // row_len), row_len)
+    return TILE
+
+
 def band_frequencies(bands: Sequence[int], window: int, fps: float | None) -> np.ndarray:
     """Centre frequency of each band in Hz (``k * fps / W``); in cycles per
     frame when ``fps`` is None."""
@@ -325,8 +339,10 @@ class SlidingDFT:
         band is a running sum and every other rect bin is taken as zero
         (error <= W * threshold per rect bin). 0 (default) skips only tiles
         that do not change at all (exact); negative: never skip.
-    tile : (rows, samples)
-        Tile size: the unit of the kernel's work and of static detection.
+    tile : (rows, samples), optional
+        Tile size: the unit of the kernel's work and of static detection
+        (default :func:`default_tile`: 4 x 256, or whole rows for rows of
+        257 to 1024 samples). Tiles of whole rows are slid in place.
     precision : ``"single"`` or ``"double"``
         The sliding arithmetic and state: float32 (default; twice the SIMD
         width, re-anchored every 256 frames) or float64 (re-anchored every
@@ -344,7 +360,7 @@ class SlidingDFT:
     """
 
     def __init__(self, shape, dtype, *, window: int = 32, bands=None, taper: str = "rect", offset: float = 0.0,
-                 static_threshold: float = 0.0, tile: tuple[int, int] = TILE, resync: int | None = None,
+                 static_threshold: float = 0.0, tile: tuple[int, int] | None = None, resync: int | None = None,
                  chunk: int | None = None, check_finite: bool | None = None, precision: str = "single",
                  _ring: np.ndarray | None = None):
         window = int(window)
@@ -363,13 +379,14 @@ class SlidingDFT:
         self.taper = taper
         self.offset = float(offset)
         self.static_threshold = float(static_threshold)
+        self.row_len = self.shape[1] * (self.shape[2] if len(self.shape) == 3 else 1)
+        tile = default_tile(self.row_len) if tile is None else tile
         self.tile = (max(1, int(tile[0])), max(1, int(tile[1])))
         if precision not in PRECISIONS:
             raise UserError(f"precision must be single or double, got {precision!r}")
         self.precision = precision
         self.state_dtype = np.dtype(np.float32 if precision == "single" else np.float64)
         self.resync = max(1, int(resync if resync is not None else RESYNC_BY_PRECISION[precision]))
-        self.row_len = self.shape[1] * (self.shape[2] if len(self.shape) == 3 else 1)
         self.npix = self.shape[0] * self.row_len
         self.check_finite = self.dtype.kind == "f" if check_finite is None else bool(check_finite)
         nb = len(self.plan.bins)
@@ -541,7 +558,7 @@ class Spectrum:
 
 
 def stft(frames: np.ndarray, window: int = 32, hop: float = 1, bands=None, taper: str = "rect", *,
-         offset: float = 0.0, static_threshold: float = 0.0, tile=TILE, resync: int | None = None,
+         offset: float = 0.0, static_threshold: float = 0.0, tile=None, resync: int | None = None,
          chunk: int = 256, check_finite: bool | None = None, ends: Sequence[int] | None = None,
          power: bool = False, precision: str = "single") -> Spectrum:
     """The sliding DFT of a clip held in memory (no copy of ``frames``).

@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import numpy as np
 from numba import njit, prange
+from numba.extending import overload
 
 # -- the sliding DFT over one chunk --------------------------------------------
 
@@ -74,11 +75,31 @@ def _diff_rows(ring, rn, ro, r0, r1, c0, c1, row_len, du, tmp):
         b = ring[ro, r * row_len + c0 : r * row_len + c1]
         dst = du[(r - r0) * w_ : (r - r0 + 1) * w_]
         for c in range(w_):
-            dst[c] = a[c]
-        for c in range(w_):
-            tmp[c] = b[c]
-        for c in range(w_):
-            dst[c] -= tmp[c]
+            dst[c] = _as(dst, a[c]) - _as(dst, b[c])
+
+
+def _as(like, x):
+    """``x`` converted to the element type of the array ``like`` (inside kernels only)."""
+    return like.dtype.type(x)
+
+
+@overload(_as)
+def _as_ov(like, x):
+    dt = like.dtype
+    return lambda like, x: dt(x)
+
+
+@njit(cache=True)
+def _diff_span(ring, rn, ro, a0, a1, du):
+    """``du[: a1 - a0]`` = samples ``a0 .. a1-1`` of frame ``rn`` minus those of frame ``ro`` (a tile of whole
+    rows is one contiguous span), each converted to ``du``'s type first, as :func:`_diff_rows`: one
+    vectorised pass (for 16-bit samples and a float32 state: two exact conversions and a float32
+    subtraction, exact)."""
+    a = ring[rn, a0:a1]
+    b = ring[ro, a0:a1]
+    dst = du[: a1 - a0]
+    for c in range(a1 - a0):
+        dst[c] = _as(dst, a[c]) - _as(dst, b[c])
 
 
 @njit(cache=True, fastmath={"contract"})
@@ -193,10 +214,12 @@ def _pass1(D, u, a, b, real, ct, st, p, W, m):
 
 
 @njit(cache=True)
-def _update(D, g, ar, ai, realbin, ctab, stab, t, W, m):
+def _update(D, g, ar, ai, so, realbin, ctab, stab, t, W, m):
     """Add frames ``t .. t+g-1`` (their samples or differences in ``D[0 ..
     g-1]``, g <= 8) into the state of every bin: ``Y_k += D[u] w^(-k (t+u))``,
-    in passes of 8, 4, 2 and 1 frames."""
+    in passes of 8, 4, 2 and 1 frames. The tile's state is ``ar[i, so : so + m]``
+    (``ai`` likewise): the state arrays themselves (``so`` the tile's first
+    sample) or a tile-sized copy (``so`` 0)."""
     nb = ar.shape[0]
     u = 0
     while u < g:
@@ -205,13 +228,13 @@ def _update(D, g, ar, ai, realbin, ctab, stab, t, W, m):
         p = (t + u) % W
         for i in range(nb):
             if k == 8:
-                _pass8(D, u, ar[i], ai[i], realbin[i], ctab[i], stab[i], p, W, m)
+                _pass8(D, u, ar[i, so : so + m], ai[i, so : so + m], realbin[i], ctab[i], stab[i], p, W, m)
             elif k == 4:
-                _pass4(D, u, ar[i], ai[i], realbin[i], ctab[i], stab[i], p, W, m)
+                _pass4(D, u, ar[i, so : so + m], ai[i, so : so + m], realbin[i], ctab[i], stab[i], p, W, m)
             elif k == 2:
-                _pass2(D, u, ar[i], ai[i], realbin[i], ctab[i], stab[i], p, W, m)
+                _pass2(D, u, ar[i, so : so + m], ai[i, so : so + m], realbin[i], ctab[i], stab[i], p, W, m)
             else:
-                _pass1(D, u, ar[i], ai[i], realbin[i], ctab[i], stab[i], p, W, m)
+                _pass1(D, u, ar[i, so : so + m], ai[i, so : so + m], realbin[i], ctab[i], stab[i], p, W, m)
         u += k
 
 
@@ -245,7 +268,7 @@ def _emit_band_power(ob, a, b, a_off, r0, r1, c0, c1, row_len):
 
 
 @njit(cache=True, fastmath={"contract"})
-def _emit_plain(o, e, W, ar, ai, kbin, ctab, stab, combo_idx, outf, r0, r1, c0, c1, row_len, rotate, power,
+def _emit_plain(o, e, W, ar, ai, so, m, kbin, ctab, stab, combo_idx, outf, r0, r1, c0, c1, row_len, rotate, power,
                 dcoff):
     """:func:`_emit` when every band is one rect bin (a rect taper): kept
     apart, the compiler vectorises it (twice as fast as inside the general
@@ -260,13 +283,13 @@ def _emit_plain(o, e, W, ar, ai, kbin, ctab, stab, combo_idx, outf, r0, r1, c0, 
         i = combo_idx[bnd, 0]
         a_off = off[0] if kbin[i] == 0 else off[1]
         if power:
-            _emit_band_power(outf[o, bnd], ar[i], ai[i], a_off, r0, r1, c0, c1, row_len)
+            _emit_band_power(outf[o, bnd], ar[i, so : so + m], ai[i, so : so + m], a_off, r0, r1, c0, c1, row_len)
             continue
-        _emit_band(outf[o, bnd], ar[i], ai[i], ctab[i, ph], stab[i, ph], a_off, r0, r1, c0, c1, row_len)
+        _emit_band(outf[o, bnd], ar[i, so : so + m], ai[i, so : so + m], ctab[i, ph], stab[i, ph], a_off, r0, r1, c0, c1, row_len)
 
 
 @njit(cache=True, fastmath={"contract"})
-def _emit(o, e, W, ar, ai, xr, xi, kbin, ctab, stab, combo_idx, combo_conj, combo_w, plain, outf, r0, r1, c0, c1,
+def _emit(o, e, W, ar, ai, so, xr, xi, kbin, ctab, stab, combo_idx, combo_conj, combo_w, plain, outf, r0, r1, c0, c1,
           row_len, rotate, power, dcoff):
     """Write output ``o`` (window ending at frame ``e``) of one tile into
     ``outf`` (the complex64 output viewed as float32 pairs; with ``power``
@@ -277,12 +300,12 @@ def _emit(o, e, W, ar, ai, xr, xi, kbin, ctab, stab, combo_idx, combo_conj, comb
     nb = ar.shape[0]
     K = combo_idx.shape[0]
     J = combo_idx.shape[1]
-    if np.all(plain):
-        _emit_plain(o, e, W, ar, ai, kbin, ctab, stab, combo_idx, outf, r0, r1, c0, c1, row_len, rotate, power,
-                    dcoff)
-        return
     w_ = c1 - c0
     m = (r1 - r0) * w_
+    if np.all(plain):
+        _emit_plain(o, e, W, ar, ai, so, m, kbin, ctab, stab, combo_idx, outf, r0, r1, c0, c1, row_len, rotate, power,
+                    dcoff)
+        return
     ph = (e - W + 1) % W if rotate else 0
     off = np.empty(2, ar.dtype)
     off[0] = dcoff
@@ -294,14 +317,14 @@ def _emit(o, e, W, ar, ai, xr, xi, kbin, ctab, stab, combo_idx, combo_conj, comb
             i = combo_idx[bnd, 0]
             a_off = off[0] if kbin[i] == 0 else off[1]
             if power:
-                _emit_band_power(ob, ar[i], ai[i], a_off, r0, r1, c0, c1, row_len)
+                _emit_band_power(ob, ar[i, so : so + m], ai[i, so : so + m], a_off, r0, r1, c0, c1, row_len)
                 continue
-            _emit_band(ob, ar[i], ai[i], ctab[i, ph], stab[i, ph], a_off, r0, r1, c0, c1, row_len)
+            _emit_band(ob, ar[i, so : so + m], ai[i, so : so + m], ctab[i, ph], stab[i, ph], a_off, r0, r1, c0, c1, row_len)
             continue
         if not rotated:
             for i in range(nb):
-                a = ar[i]
-                b = ai[i]
+                a = ar[i, so : so + m]
+                b = ai[i, so : so + m]
                 u = xr[i]
                 v = xi[i]
                 c = ctab[i, ph]
@@ -423,7 +446,7 @@ def _tile(ring, t0, n, W, kbin, realbin, ctab, stab, combo_idx, combo_conj, comb
                         for i in range(nb):
                             fr[i, off + c] += v * np.float64(ctab[i, mm])
                             fi[i, off + c] += v * np.float64(stab[i, mm])
-            _emit(o, e, W, fr, fi, gr, gi, kbin, ctab, stab, combo_idx, combo_conj, combo_w, plain, out, r0, r1, c0, c1,
+            _emit(o, e, W, fr, fi, 0, gr, gi, kbin, ctab, stab, combo_idx, combo_conj, combo_w, plain, out, r0, r1, c0, c1,
                   row_len, False, power, dcoff)
         stale[tile] = True
         return
@@ -441,7 +464,7 @@ def _tile(ring, t0, n, W, kbin, realbin, ctab, stab, combo_idx, combo_conj, comb
                 i0 = i
         if i0 < 0:  # no DC requested: every output of this tile is zero
             for o in range(n_out):
-                _emit(o, ends[o], W, fr, fi, gr, gi, kbin, ctab, stab, combo_idx, combo_conj, combo_w, plain, out,
+                _emit(o, ends[o], W, fr, fi, 0, gr, gi, kbin, ctab, stab, combo_idx, combo_conj, combo_w, plain, out,
                       r0, r1, c0, c1, row_len, False, power, dcoff)
             stale[tile] = True
             return
@@ -454,7 +477,7 @@ def _tile(ring, t0, n, W, kbin, realbin, ctab, stab, combo_idx, combo_conj, comb
             for q in range(m):
                 dc[q] *= W
             for o in range(n_out):
-                _emit(o, ends[o], W, fr, fi, gr, gi, kbin, ctab, stab, combo_idx, combo_conj, combo_w, plain, out,
+                _emit(o, ends[o], W, fr, fi, 0, gr, gi, kbin, ctab, stab, combo_idx, combo_conj, combo_w, plain, out,
                       r0, r1, c0, c1, row_len, False, power, dcoff)
             stale[tile] = True
             return
@@ -472,32 +495,42 @@ def _tile(ring, t0, n, W, kbin, realbin, ctab, stab, combo_idx, combo_conj, comb
             for q in range(m):
                 dc[q] += du[q]
             while oi < n_out and ends[oi] == t:
-                _emit(oi, t, W, fr, fi, gr, gi, kbin, ctab, stab, combo_idx, combo_conj, combo_w, plain, out, r0,
+                _emit(oi, t, W, fr, fi, 0, gr, gi, kbin, ctab, stab, combo_idx, combo_conj, combo_w, plain, out, r0,
                       r1, c0, c1, row_len, False, power, dcoff)
                 oi += 1
         stale[tile] = True
         return
-    # 2c. active tile: the sliding update, in the state's type (float32 or float64)
+    # 2c. active tile: the sliding update, in the state's type (float32 or float64). A tile of whole rows is
+    #     contiguous in the state arrays and is updated there (no copy in and out per chunk); others on a copy.
     mode[tile] = 0
-    ar = np.empty((nb, m), re.dtype)
-    ai = np.empty((nb, m), re.dtype)
+    inplace = c0 == 0 and c1 == row_len
+    if inplace:
+        ar = re
+        ai = im
+        so = r0 * row_len
+    else:
+        ar = np.empty((nb, m), re.dtype)
+        ai = np.empty((nb, m), re.dtype)
+        so = 0
     D = np.empty((8, m), re.dtype)
     tmp = np.empty(w_, re.dtype)
     if stale[tile]:
         # exact re-anchoring: the window before the chunk summed afresh, by the same grouped update from zero
         for i in range(nb):
+            sa = ar[i, so : so + m]
+            sb = ai[i, so : so + m]
             for q in range(m):
-                ar[i, q] = 0.0
-                ai[i, q] = 0.0
+                sa[q] = 0.0
+                sb[q] = 0.0
         t = max(t0 - W, 0)
         while t < t0:
             g = min(8, t0 - t)
             for u in range(g):
                 _load_rows(ring, (t + u) % L, r0, r1, c0, c1, row_len, D[u])
-            _update(D, g, ar, ai, realbin, ctab, stab, t, W, m)
+            _update(D, g, ar, ai, so, realbin, ctab, stab, t, W, m)
             t += g
         stale[tile] = False
-    else:
+    elif not inplace:
         for i in range(nb):
             for r in range(r0, r1):
                 a = re[i, r * row_len + c0 : r * row_len + c1]
@@ -520,16 +553,20 @@ def _tile(ring, t0, n, W, kbin, realbin, ctab, stab, combo_idx, combo_conj, comb
             g = min(g, ends[oi] - t + 1)
         for u in range(g):
             tt = t + u
-            if tt >= W:
+            if tt >= W and inplace:
+                _diff_span(ring, tt % L, (tt - W) % L, so, so + m, D[u])
+            elif tt >= W:
                 _diff_rows(ring, tt % L, (tt - W) % L, r0, r1, c0, c1, row_len, D[u], tmp)
             else:
                 _load_rows(ring, tt % L, r0, r1, c0, c1, row_len, D[u])
-        _update(D, g, ar, ai, realbin, ctab, stab, t, W, m)
+        _update(D, g, ar, ai, so, realbin, ctab, stab, t, W, m)
         j += g
         if oi < n_out and ends[oi] == t + g - 1:
-            _emit(oi, ends[oi], W, ar, ai, xr, xi, kbin, ctab, stab, combo_idx, combo_conj, combo_w, plain, out, r0, r1,
-                  c0, c1, row_len, True, power, dcoff)
+            _emit(oi, ends[oi], W, ar, ai, so, xr, xi, kbin, ctab, stab, combo_idx, combo_conj, combo_w, plain, out,
+                  r0, r1, c0, c1, row_len, True, power, dcoff)
             oi += 1
+    if inplace:
+        return
     for i in range(nb):
         for r in range(r0, r1):
             a = re[i, r * row_len + c0 : r * row_len + c1]
