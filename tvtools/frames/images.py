@@ -32,6 +32,7 @@ import glob
 import json
 import os
 import re
+import shutil
 import subprocess
 import warnings
 
@@ -40,7 +41,7 @@ import numpy as np
 from .base import FrameReader, FrameWriter
 from .errors import FormatError, StreamMismatchError, UserError
 from .model import FrameMeta, StreamHeader
-from .streams import is_stdio
+from .streams import is_special_file, is_stdio
 
 SIDECAR_SUFFIX = ".tvmeta.json"
 SIDECAR_FORMAT = "tvtools-images"
@@ -519,7 +520,11 @@ class Writer(FrameWriter):
         tmp = os.path.join(folder, f".{base}.part{os.getpid()}")
         try:
             self._encode(tmp, a)
-            os.replace(tmp, path)
+            if is_special_file(path):  # /dev/null, a FIFO: its bytes copied in, never replaced by a rename
+                with open(tmp, "rb") as src, open(path, "wb") as dst:
+                    shutil.copyfileobj(src, dst)
+            else:
+                os.replace(tmp, path)
         except OSError as exc:
             raise UserError(f"{path}: cannot write ({exc.strerror or exc})") from None
         finally:

@@ -161,9 +161,24 @@ class ByteSource:
             self._raw.close()
 
 
+def is_special_file(path) -> bool:
+    """True when ``path`` exists and is not a regular file (``/dev/null``, a
+    named pipe, a device): writers put their bytes there directly, since the
+    usual write-to-a-temporary-name-then-rename would replace it with a
+    regular file."""
+    try:
+        return not stat.S_ISREG(os.stat(path).st_mode)
+    except (OSError, ValueError):
+        return False  # absent (or unreadable: the open says so)
+
+
 class ByteSink:
     """A writable byte stream: a file (written atomically: to a temporary
-    name, renamed on a clean close) or stdout."""
+    name, renamed on a clean close) or stdout. A path that exists and is not
+    a regular file (``/dev/null``, a named pipe, a device) is written in
+    place: renaming a temporary file onto it would replace it with a
+    regular file (``-o /dev/null`` once turned the machine's ``/dev/null``
+    into one)."""
 
     def __init__(self, path):
         self.name = "stdout" if is_stdio(path) else str(path)
@@ -176,6 +191,13 @@ class ByteSink:
             self._owns = False
         else:
             path = str(path)
+            if is_special_file(path):
+                try:
+                    self._f = open(path, "wb", buffering=0)
+                except OSError as exc:
+                    raise UserError(f"{path}: cannot write ({exc.strerror})") from None
+                self._owns = True
+                return
             self._final = path
             tmp = os.path.join(os.path.dirname(path) or ".", f".{os.path.basename(path)}.part{os.getpid()}")
             try:
@@ -202,4 +224,5 @@ class ByteSink:
         name."""
         if self._owns:
             self._f.close()
-            os.replace(self._tmp, self._final)
+            if self._final is not None:
+                os.replace(self._tmp, self._final)

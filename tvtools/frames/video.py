@@ -45,7 +45,7 @@ import numpy as np
 from .base import FrameReader, FrameWriter
 from .errors import FormatError, TruncatedError, UserError
 from .model import FrameMeta, StreamHeader
-from .streams import enlarge_pipe, is_stdio
+from .streams import enlarge_pipe, is_special_file, is_stdio
 
 #: Files up to this size get an exact frame count at open (a demux-only
 #: pass, no decoding: ~20 ms for a few MB); larger ones report None.
@@ -618,10 +618,13 @@ class Writer(FrameWriter):
             d, base = os.path.split(self._final)
             stem, e = os.path.splitext(base)
             self._tmp = os.path.join(d, f".{stem}.part{os.getpid()}{e}")
+            target = self._tmp
+            if is_special_file(self._final):  # /dev/null, a FIFO: written in place, never replaced
+                target, self._final, self._tmp = self._final, None, None
             cmd += extra
             if container:
                 cmd += ["-f", container]
-            cmd += ["file:" + self._tmp]
+            cmd += ["file:" + target]
             stdout = subprocess.DEVNULL
         self._cmd = cmd
         self._errors: collections.deque[str] = collections.deque(maxlen=40)
