@@ -53,6 +53,7 @@ import numpy as np
 from _plot import add_plot_option, bars_panel, check, plot_panels, scatter_panel
 
 ME = os.path.abspath(__file__)
+STAGE_REF: dict[str, tuple[float, float]] = {}  # size -> (raw pipe reader, API kernel) CPU ms per input frame
 FPS, RATE = 500.0, 60.0
 
 
@@ -128,9 +129,13 @@ def _env(wide: bool) -> dict:
     return env
 
 
+STAGES: dict[str, tuple[float, float]] = {}  # size -> tv-prefilter's (reading thread, worker) CPU ms per input frame
+
+
 def bench_prefilter_pipe(n, w, h, extra=(), wide=True) -> tuple[float, float, float, float]:
     """(steady-state input frames/s and CPU ms per input frame from tv-prefilter's summary (first input
-    frame to the end, all its threads), wall-clock input frames/s, CPU ms per input frame with start-up)."""
+    frame to the end, all its threads), wall-clock input frames/s, CPU ms per input frame with start-up).
+    The summary's split (reading thread, worker thread) of the default run goes to ``STAGES``."""
     wp = writer("tvf", n, w, h)
     t0 = time.perf_counter()
     with open(os.devnull, "wb") as null:
@@ -146,6 +151,9 @@ def bench_prefilter_pipe(n, w, h, extra=(), wide=True) -> tuple[float, float, fl
     m = re.search(r"(\d+) frames in, (\d+) out.*?; ([\d.]+) s, (\d+) input frames/s, ([\d.]+) ms CPU", err)
     if not m or int(m.group(1)) != n:
         raise SystemExit(f"unexpected tv-prefilter summary: {err}")
+    st = re.search(r"\(reading thread ([\d.]+), worker ([\d.]+)\)", err)
+    if st and not extra and wide:
+        STAGES.setdefault(f"{h}x{w}", (float(st.group(1)), float(st.group(2))))
     return float(m.group(4)), float(m.group(5)), n / wall, 1e3 * cpu / n
 
 
@@ -358,6 +366,7 @@ def main() -> None:
         api_zero2, api_zero2_cpu = bench_api_child(n_e2e, W, H, zero_copy=True, threads=2)
         api_zero_n, api_zero_n_cpu = bench_api_child(n_e2e, W, H, zero_copy=True, wide=False)
         api_zero2_n, api_zero2_n_cpu = bench_api_child(n_e2e, W, H, zero_copy=True, threads=2, wide=False)
+        STAGE_REF[size] = (pipe_cpu, api_zero_cpu)
         rows = [("raw pipe (1 MiB), os.write -> readinto", pipe, pipe_cpu),
                 ("tv-prefilter end to end (steady state)", steady, steady_cpu),
                 ("tv-prefilter end to end (wall, with start-up)", wall, wall_cpu),
@@ -374,6 +383,12 @@ def main() -> None:
             speed_bars.append((f"{size} {name}", v, "prefilter" in name.lower(), size))
         sys.stdout.flush()
     print(f"# load average at the end: {' '.join(f'{v:.1f}' for v in os.getloadavg())}")
+    print("\n# CPU ms per input frame by stage (same run): the raw pipe's reader; tv-prefilter end to end, its "
+          "reading thread (read into the ring, bookkeeping) and its worker thread (kernel on frames fresh from the "
+          "pipe, and writing the output); the kernel alone through the API on ring slots that stay in cache")
+    print(f"{'size':10} {'raw reader':>10} {'tv read thr':>12} {'tv worker':>10} {'API kernel':>11}")
+    for size, (rd, wk) in STAGES.items():
+        print(f"{size:10} {STAGE_REF[size][0]:10.3f} {rd:12.3f} {wk:10.3f} {STAGE_REF[size][1]:11.3f}")
 
     print("\n# time to the first output frame (process start -> first frame on stdout; 34 input frames needed)")
     with tempfile.TemporaryDirectory() as d:

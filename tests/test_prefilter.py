@@ -13,7 +13,7 @@ import pytest
 from scipy import integrate
 from scipy.interpolate import BSpline
 
-from tvtools.frames import FrameMeta, StreamHeader
+from tvtools.frames import Frame, FrameMeta, StreamHeader
 from tvtools.frames.errors import UserError
 from tvtools.prefilter import Prefilter, get_kernel, optimal_prefilter, parse_display, prefilter, reconstruct
 from tvtools.prefilter import numba_kernels as nk
@@ -412,6 +412,90 @@ def test_asynchronous_worker_keeps_the_callers_thread_count_and_reads_ahead():
     assert pa.stats.ring_slots == Prefilter(header, 60.0, "mitchell", asynchronous=True).stats.ring_slots  # no growth
     for a, b in zip(outs, ref_out, strict=True):
         np.testing.assert_array_equal(a.data, b.data)
+
+
+def _box_means(frames, per):
+    """Closed form of a fullbox output at an integer rate ratio: the mean of each run of ``per`` frames,
+    rounded half up to uint8."""
+    n = len(frames) // per
+    m = frames[: n * per].astype(np.float64).reshape(n, per, *frames.shape[1:]).mean(axis=1)
+    return np.floor(m + 0.5).astype(np.uint8)
+
+
+def test_sink_gets_each_output_as_soon_as_it_is_computed():
+    """A live pipeline: with a sink, every output the frames pushed so far determine reaches it from the
+    worker thread while no further frame arrives (the input stalls), not at the next push."""
+    import threading
+    import time
+
+    rng = np.random.default_rng(5)
+    frames = rng.integers(0, 256, (40, 6, 10)).astype(np.uint8)
+    header = StreamHeader(width=10, height=6, dtype="uint8", fps=480.0)
+    got, threads = [], set()
+    done = threading.Event()
+
+    def sink(f):
+        got.append(Frame(f.data.copy(), f.meta))  # the array is only valid during the call
+        threads.add(threading.get_ident())
+        if len(got) == 4:
+            done.set()
+
+    pa = Prefilter(header, 60.0, "fullbox", asynchronous=True, sink=sink)
+    for i, d in enumerate(frames):  # frame 39 starts after output 3's support: outputs 0-3 are determined
+        assert pa.push(d, FrameMeta.regular(i, 480.0)) == []
+    assert done.wait(60), f"only {len(got)} of 4 outputs reached the sink while the input stalled"
+    time.sleep(0.05)
+    assert len(got) == 4 and threading.get_ident() not in threads
+    expect = _box_means(frames, 8)
+    for k, f in enumerate(got):
+        assert f.meta.index == k
+        np.testing.assert_array_equal(f.data, expect[k])
+    assert pa.finish() == [] and len(got) == 5  # the end of input completes output 4 (frames 32-39)
+    np.testing.assert_array_equal(got[4].data, expect[4])
+
+
+@pytest.mark.parametrize("static_tol", [None, 0.0])
+def test_warm_up_loads_the_streams_kernel_and_leaves_the_output_unchanged(static_tol):
+    """warm_up runs the kernel on one row with the stream's types (several tiles per row with static
+    skipping): the kernel for those types is loaded, and the outputs still match the numpy reference."""
+    rng = np.random.default_rng(9)
+    frames = rng.integers(0, 65536, (30, 3, 600)).astype(np.uint16)
+    header = StreamHeader(width=600, height=3, dtype="uint16", fps=480.0)
+    pf = Prefilter(header, 60.0, "triangle", accumulate="float64", static_tol=static_tol)
+    pf.warm_up()
+    from numba import from_dtype
+
+    sig = tuple(from_dtype(np.dtype(t)) for t in (pf._ring_flat.dtype, np.float64, pf.base_dtype))
+    assert any((a.dtype, b.dtype, c.dtype) == sig for a, _, b, c, *_ in nk._gather_plain.signatures)
+    got = pf.run((d, FrameMeta.regular(i, 480.0)) for i, d in enumerate(frames))
+    want = Prefilter(header, 60.0, "triangle", engine="numpy").run(
+        (d, FrameMeta.regular(i, 480.0)) for i, d in enumerate(frames))
+    assert len(got) == len(want) > 0
+    for a, b in zip(got, want, strict=True):
+        assert np.abs(a.data.astype(int) - b.data.astype(int)).max() <= 1
+
+
+def test_sink_errors_come_back_to_the_caller_and_stop_later_outputs():
+    header = StreamHeader(width=4, height=2, dtype="uint8", fps=480.0)
+    calls = []
+
+    def sink(f):
+        calls.append(f.meta.index)
+        if f.meta.index == 1:
+            raise BrokenPipeError("downstream closed")
+
+    pa = Prefilter(header, 60.0, "fullbox", asynchronous=True, sink=sink)
+    with pytest.raises(BrokenPipeError):
+        for i in range(200):
+            pa.push(np.zeros((2, 4), np.uint8), FrameMeta.regular(i, 480.0))
+        pa.finish()
+    pa.close()
+    assert calls == [0, 1]
+    sync_calls = []
+    ps = Prefilter(header, 60.0, "fullbox", sink=lambda f: sync_calls.append(f.meta.index))  # synchronous sink
+    for i in range(40):
+        assert ps.push(np.zeros((2, 4), np.uint8), FrameMeta.regular(i, 480.0)) == []
+    assert sync_calls == [0, 1, 2, 3] and ps.finish() == [] and sync_calls == [0, 1, 2, 3, 4]
 
 
 def test_time_order_and_shape_errors():

@@ -100,6 +100,13 @@ def test_pipe_from_tv_capture_gives_the_closed_form_average(tv, tmp_path):
         np.testing.assert_allclose(f.data[2], want, atol=2e-6)
         assert f.meta.tags["t_center"] == pytest.approx((a + b) / 2)
     assert b"8 taps" in r.stderr and b"96 frames in, 12 out" in r.stderr
+    # the CPU split by thread: each part non-negative, together within the process's total (all threads)
+    import re
+
+    m = re.search(r"([\d.]+) ms CPU per input frame \(reading thread ([\d.]+), worker ([\d.]+)\)", r.stderr.decode())
+    assert m, r.stderr.decode()
+    total, main, worker = (float(g) for g in m.groups())
+    assert worker > 0 and main > 0 and main + worker <= total + 0.002
 
 
 def test_errors_are_one_line_with_status_2(tv, tmp_path):
@@ -161,6 +168,90 @@ def test_truncated_input_keeps_the_outputs_already_made(tv, tmp_path):
             for f in rd:
                 got.append(f)
     assert len(got) == 7  # outputs completed before the cut (frames 0..55)
+
+
+SLOW_PRODUCER = """
+import sys, time
+sys.stdout.buffer.write(open(sys.argv[1], 'rb').read())
+sys.stdout.buffer.flush()
+time.sleep(float(sys.argv[2]))  # the pipe stays open with no more frames: a stalled camera
+"""
+
+
+def test_outputs_reach_downstream_while_the_input_stalls(tv, tmp_path):
+    """A live camera pipeline: the outputs the frames so far determine come out while the producer is
+    silent (they were computed in the worker thread and once waited for the next input frame)."""
+    import threading
+    import time
+
+    from tvtools.frames import open_reader
+
+    frames = np.random.default_rng(4).integers(0, 256, (40, 6, 8)).astype(np.uint8)
+    src = tmp_path / "part.tvf"
+    write_stream(src, frames, 480.0, abort_after=40)  # no end record: the stream goes on, later
+    prod = subprocess.Popen([sys.executable, "-c", SLOW_PRODUCER, str(src), "120"], stdout=subprocess.PIPE)
+    p = subprocess.Popen([tv("tv-prefilter"), "--rate", "60", "--kernel", "fullbox", "--linearize", "no"],
+                         stdin=prod.stdout, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    prod.stdout.close()
+    got, arrived = [], threading.Event()
+
+    def consume():
+        try:
+            with open_reader(f"/dev/fd/{p.stdout.fileno()}") as rd:
+                for f in rd:
+                    got.append(f.data.copy())
+                    if len(got) == 4:
+                        arrived.set()
+        except Exception:
+            pass
+
+    th = threading.Thread(target=consume, daemon=True)
+    th.start()
+    try:
+        # frame 39 starts after output 3's support ends: outputs 0-3 are determined (numba may load slowly)
+        assert arrived.wait(90), f"{len(got)} of 4 outputs came out while the input stalled"
+        assert prod.poll() is None  # the producer is still silent, the pipe still open
+        time.sleep(0.3)
+        assert len(got) == 4
+    finally:
+        prod.kill()
+        prod.wait()
+        p.wait(timeout=60)
+        th.join(timeout=10)
+    # the producer's end (no end record) then completes output 4 (frames 32-39) before the error
+    assert len(got) == 5 and p.returncode == 2
+    mean = frames.astype(np.float64).reshape(5, 8, 6, 8).mean(axis=1)
+    np.testing.assert_array_equal(np.stack(got), np.floor(mean + 0.5).astype(np.uint8))
+
+
+def test_output_to_a_named_pipe_is_written_in_place(tv, tmp_path):
+    """-o FIFO (or /dev/null): the stream goes into it, and it stays what it was (files are written to a
+    temporary name and renamed, which would replace a FIFO or device with a regular file)."""
+    import stat
+    import threading
+
+    frames = np.random.default_rng(6).integers(0, 256, (32, 4, 8)).astype(np.uint8)
+    src = tmp_path / "in.tvf"
+    write_stream(src, frames, 480.0)
+    fifo = tmp_path / "out.tvf"
+    os.mkfifo(fifo)
+    got = bytearray()
+
+    def consume():
+        with open(fifo, "rb") as f:
+            got.extend(f.read())
+
+    th = threading.Thread(target=consume, daemon=True)
+    th.start()
+    r = run([tv("tv-prefilter"), "-i", str(src), "--rate", "60", "--kernel", "fullbox", "--linearize", "no",
+             "-o", str(fifo)])
+    th.join(timeout=60)
+    assert r.returncode == 0, r.stderr.decode()
+    assert stat.S_ISFIFO(os.stat(fifo).st_mode) and not list(tmp_path.glob(".out.tvf.part*"))
+    (tmp_path / "copy.tvf").write_bytes(bytes(got))
+    _, data, _ = read_all(tmp_path / "copy.tvf")
+    mean = frames.astype(np.float64).reshape(4, 8, 4, 8).mean(axis=1)
+    np.testing.assert_array_equal(data, np.floor(mean + 0.5).astype(np.uint8))
 
 
 def test_closed_downstream_pipe_ends_quietly(tv, tmp_path):

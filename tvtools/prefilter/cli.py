@@ -9,6 +9,7 @@ read straight into the filter's ring buffer) -> finish -> summary on stderr.
 
 from __future__ import annotations
 
+import gc
 import math
 import sys
 import time
@@ -156,16 +157,24 @@ def run_prefilter(o: Options) -> None:
         cond = pf.kernel.info.get("condition")
         if cond is not None and cond > 1e4:
             warn(f"the display's Gram system is ill-conditioned (condition number {cond:.3g})")
+        pf.warm_up()  # the kernels load while the producer starts, not at the first output
+        # start-up made some 100,000 Python objects (numba, scipy) that live to the end: frozen, the cyclic
+        # collector no longer walks them all (a full collection took ~0.1 s, the GIL held, stalling the reader)
+        gc.freeze()
         t_first = None
         with output_stream(o.output, pf.header, format=o.format) as w, \
                 Progress(r.n_frames, quiet=o.quiet, label="input frames") as prog:
+            # each output is written by the worker thread as soon as it is computed, not at the next input
+            # frame: a live camera pipeline sees it while the input stalls
+            pf.sink = w.write
             try:
                 while True:
                     f = r.read(out=pf.input_buffer())
                     if f is None:
                         break
                     if t_first is None:
-                        t_first, c_first = time.perf_counter(), time.process_time()
+                        t_first, c_first, m_first = time.perf_counter(), time.process_time(), time.thread_time()
+                        w_first = pf.stats.worker_cpu
                     for out in pf.push(f.data, f.meta):
                         w.write(out)
                     prog.update()
@@ -181,6 +190,8 @@ def run_prefilter(o: Options) -> None:
                 pf.close()
         elapsed = time.perf_counter() - t_first if t_first is not None else 0.0
         cpu = time.process_time() - c_first if t_first is not None else 0.0  # all threads: reader + kernels
+        main_cpu = time.thread_time() - m_first if t_first is not None else 0.0  # this thread: reading, bookkeeping
+        worker_cpu = pf.stats.worker_cpu - w_first if t_first is not None else 0.0  # kernels and writing
     s = pf.stats
     if s.outputs:
         rate = (s.inputs - 1) / elapsed if elapsed > 0 and s.inputs > 1 else float("nan")
@@ -189,7 +200,9 @@ def run_prefilter(o: Options) -> None:
             extra = f", {100 * s.static_fraction:.1f}% of tiles static (tol {pf.static_tol:g})"
         log(f"{s.inputs} frames in, {s.outputs} out ({pf.kernel.spec()}, up to {s.taps_max} taps, "
             f"{s.held_max} frames held){extra}; {elapsed:.3f} s, {rate:.0f} input frames/s"
-            + (f", {1e3 * cpu / (s.inputs - 1):.3f} ms CPU per input frame" if s.inputs > 1 else ""))
+            + (f", {1e3 * cpu / (s.inputs - 1):.3f} ms CPU per input frame" if s.inputs > 1 else "")
+            + (f" (reading thread {1e3 * main_cpu / (s.inputs - 1):.3f}, worker {1e3 * worker_cpu / (s.inputs - 1):.3f})"
+               if s.inputs > 1 and worker_cpu > 0 else ""))
     else:
         warn(f"{s.inputs} input frames give no complete output frame (the {pf.kernel.name} kernel spans "
              f"{(pf.hi - pf.lo) * pf.T * 1e3:.4g} ms; --edges keep emits partial ones)")

@@ -26,6 +26,7 @@ whatever the stream's length.
 from __future__ import annotations
 
 import math
+import time
 from collections import OrderedDict, deque
 from dataclasses import dataclass, field
 from typing import Any
@@ -76,6 +77,7 @@ class Stats:
     tiles_computed: int = 0
     tiles_total: int = 0
     ring_slots: int = 0
+    worker_cpu: float = 0.0  # CPU seconds of the worker thread (asynchronous: kernels, and the sink)
     extra: dict[str, Any] = field(default_factory=dict)
 
     @property
@@ -151,6 +153,19 @@ class Prefilter:
         outputs then come back from a later :meth:`push` or :meth:`finish`,
         still in order. Ignored with ``static_tol`` (the static-tile state is
         updated per input frame).
+    sink : callable, optional
+        ``sink(frame)`` receives every output :class:`Frame`, in order, as
+        soon as it is computed: asynchronously, from the worker thread, so a
+        live pipeline sees each output while the input is still stalled (a
+        slow camera) instead of at the next :meth:`push`. With a sink,
+        :meth:`push`, :meth:`finish` and :meth:`drain` return no frames; an
+        exception the sink raises (a closed pipe) comes back from the next
+        :meth:`push`, :meth:`finish` or :meth:`drain`, and later outputs are
+        then not passed to it. The attribute may be set after construction,
+        before the first push. Asynchronous, the frame's array is valid only
+        during the call (every output is computed into the same buffer, which
+        saves allocating and faulting in a frame per output): a sink that
+        keeps frames copies them.
     """
 
     def __init__(self, header: StreamHeader, rate: float, kernel: str | Kernel = "mitchell", *,
@@ -159,7 +174,7 @@ class Prefilter:
                  static_tol: float | str | None = None, edges: str = "drop", linearize: str = "auto",
                  black_frame: np.ndarray | None = None, demosaic: bool = False, engine: str = "numba",
                  tile: tuple[int, int] = (16, 256), band_rows: int = 64, min_coverage: float = 0.05,
-                 asynchronous: bool = False):
+                 asynchronous: bool = False, sink=None):
         if not (isinstance(rate, (int, float)) and math.isfinite(rate) and rate > 0):
             raise UserError(f"the output rate must be a positive number of frames/s, got {rate!r}")
         for name, v, allowed in (("edges", edges, EDGES), ("accumulate", accumulate, ACCUMULATE),
@@ -275,6 +290,9 @@ class Prefilter:
         self._done_seq = 0
         self._deferred: list[tuple[int, int]] = []
         self._ready: list[Frame] = []
+        self.sink = sink
+        self._sink_failed = False
+        self._out_buf: np.ndarray | None = None
         self._grow(self._initial_slots())
         self.header = self._out_header()
 
@@ -341,6 +359,19 @@ class Prefilter:
         return out
 
     # -- input ------------------------------------------------------------
+    def warm_up(self) -> None:
+        """Load the kernels this stream needs now (from Numba's cache, or compile them) rather than at
+        the first output: on one output row, with the stream's types."""
+        if self.engine != "numba":
+            return
+        nk = self._kernels()
+        row = np.zeros((1, self.wc), self.in_header.np_dtype)
+        tiles = (self.wc + self.tw - 1) // self.tw  # one row: one tile per tw samples
+        nk.gather(row, np.zeros(1, np.int64), np.ones(1, self.acc_dtype), np.empty(self.wc, self.base_dtype),
+                  np.empty(self.wc, self.acc_dtype), self.wc, self.th, self.tw, np.ones(tiles, np.bool_),
+                  np.zeros(self.wc if self.static else 1, self.base_dtype), np.zeros(tiles, np.int64), self.lut,
+                  self.quantise, float(self.top))
+
     def input_buffer(self) -> np.ndarray:
         """An array (the header's frame shape and type) to read the next
         input frame into; passing it to :meth:`push` then costs no copy."""
@@ -394,7 +425,15 @@ class Prefilter:
         self.stats.held_max = max(self.stats.held_max, len(self._held))
         if self.static:
             self._detect(e)
-        return out
+        return self._deliver(out)
+
+    def _deliver(self, out: list[Frame]) -> list[Frame]:
+        """Synchronous outputs to the sink (if any): what push/finish/drain return."""
+        if self.sink is None or not out:
+            return out
+        for f in out:
+            self.sink(f)
+        return []
 
     def _entry(self, slot: int, meta: FrameMeta) -> _Entry:
         t0, t1 = float(meta.t_start), float(meta.t_end)
@@ -474,7 +513,9 @@ class Prefilter:
         """Move finished outputs (in order) to ``_ready``; free the slots no in-flight output reads."""
         while self._jobs and (block_one or self._jobs[0][1].done()):
             seq, fut, meta = self._jobs.popleft()
-            self._ready.append(Frame(fut.result(), meta))
+            data = fut.result()  # re-raises what the worker (or the sink) raised
+            if data is not None:
+                self._ready.append(Frame(data, meta))
             self._done_seq = seq
             block_one = False
         if self._deferred:
@@ -586,7 +627,7 @@ class Prefilter:
         if self._executor is None:
             return Frame(self._compute(*args), meta)
         self._job_seq += 1
-        self._jobs.append((self._job_seq, self._executor.submit(self._compute_async, self._threads(), *args), meta))
+        self._jobs.append((self._job_seq, self._executor.submit(self._job, self._threads(), meta, *args), meta))
         if len(self._jobs) > _MAX_JOBS:
             self._collect(block_one=True)
         return None
@@ -614,6 +655,24 @@ class Prefilter:
 
         return numba.get_num_threads()
 
+    def _job(self, threads: int, meta: FrameMeta, *args) -> np.ndarray | None:
+        """The worker's half of an output: compute it, then hand it to the sink (returning None) or back."""
+        c0 = time.thread_time()
+        try:
+            data = self._compute_async(threads, *args)
+            sink = self.sink
+            if sink is None:
+                return data
+            if not self._sink_failed:
+                try:
+                    sink(Frame(data, meta))
+                except BaseException:
+                    self._sink_failed = True  # no later output after one that did not get through
+                    raise
+            return None
+        finally:
+            self.stats.worker_cpu += time.thread_time() - c0
+
     def _compute_async(self, threads: int, *args) -> np.ndarray:
         """:meth:`_compute` in the worker thread, with the caller's Numba thread count: Numba's count is
         per thread, and a worker left at the default would run the kernels on every core, beside the
@@ -628,7 +687,13 @@ class Prefilter:
     def _compute(self, slots: np.ndarray, wts: np.ndarray, dyn: np.ndarray) -> np.ndarray:
         """One output frame's samples (runs in the worker thread when asynchronous)."""
         nk = self._nk
-        base = np.empty(self.N, self.base_dtype)
+        if self.sink is not None and self._executor is not None and not self.post:
+            # the worker computes one output at a time and the sink is done with it when it returns
+            if self._out_buf is None:
+                self._out_buf = np.empty(self.N, self.base_dtype)
+            base = self._out_buf
+        else:
+            base = np.empty(self.N, self.base_dtype)
         nk.gather(self._ring_flat, slots, wts, base, self._acc, self.wc, self.th, self.tw, dyn, self._prev,
                   self._clipped, self.lut, self.quantise, float(self.top))
         if self.static:
@@ -690,7 +755,7 @@ class Prefilter:
             out.extend(self._ready)
             self._ready = []
             self.close()
-        return out
+        return self._deliver(out)
 
     def drain(self) -> list[Frame]:
         """The outputs already being computed (asynchronous mode), without
@@ -698,7 +763,7 @@ class Prefilter:
         while self._jobs:
             self._collect(block_one=True)
         out, self._ready = self._ready, []
-        return out
+        return self._deliver(out)
 
     def close(self) -> None:
         """Stop the worker thread (asynchronous mode); pending outputs are discarded."""
