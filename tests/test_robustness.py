@@ -357,14 +357,12 @@ for _m in ("power", "maxfreq", "edit", "spectrum"):
 
 # Cells that break the documented behaviour in files this sweep may not change: (target, case) -> why.
 # They run as strict xfails, so the sweep notices when they are fixed.
-_SMEAR_PLATE = ("tv-smear builds its background plate from a pass over the whole input file first: a stream error "
-                "there ends it before any frame is smeared (tvtools/smear/: build the plate from the good frames, "
-                "smear them, then report the error)")
-_SMEAR_PIPE = ("tv-smear reads --median-frames (50) frames of a pipe for its plate before it writes anything, "
-               "not even the stream header: Ctrl-C before then leaves an empty output")
-KNOWN: dict[tuple[str, str], str] = {
-    **{("tv-smear", c): _SMEAR_PLATE for c in ("cut-mid-frame", "cut-before-end", "wrong-size", "nan")},
-    ("tv-smear", "ctrl-c"): _SMEAR_PIPE,
+KNOWN: dict[tuple[str, str], str] = {}
+
+# Commands that rightly hold their frames until more input arrives than the ctrl-c cell's half stream gives:
+# the cell signals them once their output has begun (the stream header) instead of waiting for a frame.
+HOLDS_FRAMES: dict[str, str] = {
+    "tv-smear": "from a pipe it smears only once its plate is final (--median-frames frames, 50 by default)",
 }
 
 
@@ -580,6 +578,9 @@ def _ctrl_c(t: Target, base: Stream, d: pathlib.Path) -> Cell:
         t0 = time.monotonic()
         patience = 8 if (t.name, "ctrl-c") in KNOWN else 60  # a loaded machine starts numba slowly
         while time.monotonic() < t0 + patience and cmd.poll() is None:
+            if t.name in HOLDS_FRAMES and got:
+                time.sleep(1.0)  # its header is out: it is reading; give it a moment to take the frames
+                break
             if t.frames_out:
                 with contextlib.suppress(ValueError, AssertionError, json.JSONDecodeError):
                     if Stream.parse(bytes(got)).records:

@@ -372,3 +372,67 @@ def test_stopmotion_arcs_beat_no_blur_and_averaging(arc_scene):
                    for k, t in zip((3, 4, 5), true, strict=True)])
     assert res["linear"] > none + 3 and res["linear"] > avg + 3, (res, none, avg)
     assert res["spline"] > res["linear"] + 1, res
+
+
+def _ncc_by_definition(window, template, mask, plain):
+    """The score of one placement from its definition (numpy's Pearson correlation for the zero-mean NCC,
+    the cosine for Eq. 4 as printed), over the mask's pixels."""
+    a = window[mask].astype(np.float64)
+    b = template[mask].astype(np.float64)
+    if plain:
+        return float(a @ b / math.sqrt((a @ a) * (b @ b)))
+    return float(np.corrcoef(a, b)[0, 1])
+
+
+@pytest.mark.parametrize("plain", [False, True])
+@pytest.mark.parametrize("masked", [False, True])
+def test_local_ncc_kernel_and_reference_match_the_definition(plain, masked):
+    from tvtools.smear.matching import _ncc_local, ncc_direct
+
+    rng = np.random.default_rng(3)
+    win = rng.random((19, 23)).astype(np.float32)
+    t = rng.random((13, 15)).astype(np.float32)
+    m = rng.random((13, 15)) > 0.35 if masked else np.ones((13, 15), bool)
+    want = np.array([[_ncc_by_definition(win[i:i + 13, j:j + 15], t, m, plain) for j in range(9)]
+                     for i in range(7)])
+    for got in (ncc_direct(win, t, plain=plain, mask=m if masked else None),
+                _ncc_local(win, t, plain=plain, mask=m if masked else None)):
+        assert got.shape == (7, 9)
+        np.testing.assert_allclose(got, want, atol=1e-6)
+
+
+def test_tracking_in_threads_gives_the_same_motions():
+    from tvtools.smear.matching import track_blobs
+
+    fr = squares(2, 96, 64, [(8, 8, 10, 9, 2), (60, 30, 12, -7, 3), (40, 44, 8, 5, -4)])
+    labels, blobs = find_blobs(fr[0] > 0.5, fr[0], min_area=16)
+    _, blobs_b = find_blobs(fr[1] > 0.5, fr[1], min_area=16)
+    mov = np.where(fr[1] > 0.5, fr[1], 0)
+    one = track_blobs(fr[0], labels, blobs, mov, blobs_b, radius=32, threads=1)
+    two = track_blobs(fr[0], labels, blobs, mov, blobs_b, radius=32, threads=2)
+    assert len(one) == 3 and one == two
+    for r, (vx, vy) in zip(sorted(one, key=lambda r: r.cx), [(9, 2), (5, -4), (-7, 3)], strict=True):
+        assert abs(r.tx - r.cx - vx) < 0.1 and abs(r.ty - r.cy - vy) < 0.1
+
+
+def test_forward_backward_check_keeps_a_true_motion_and_drops_a_wrong_one():
+    """A square moving 8 px right: the true forward and backward motions confirm each other and are kept;
+    a backward motion that leads elsewhere (as a fragment matched where it did not go) is not confirmed,
+    so neither direction is (unknown: not smeared from this pair)."""
+    fr = squares(2, 64, 32, [(10, 10, 8, 8, 0)])
+    plate = np.full((32, 64), BG, np.float32)
+
+    def pair(wrong):
+        sm = Smearer(plate, SmearParams(shutter=0.5, refine="none"))
+        sm.push(fr[0], 0.0)
+        a = sm.window[0]
+        b = sm._segment(fr[1][..., None].astype(np.float64), 1, 1.0)
+        a.fwd = np.stack([a.xs + 8.0, a.ys + 0.0], -1)
+        b.bwd = np.stack([b.xs - (8.0 if not wrong else -20.0), b.ys + 0.0], -1)
+        sm._consistency(a, b)
+        return a, b, sm.stats.inconsistent
+
+    a, b, n = pair(False)
+    assert n == 0 and np.array_equal(a.fwd[:, 0], a.xs + 8.0) and np.array_equal(b.bwd[:, 0], b.xs - 8.0)
+    a, b, n = pair(True)
+    assert n == 2 and np.isnan(a.fwd).all() and np.isnan(b.bwd).all()

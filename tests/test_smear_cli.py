@@ -125,7 +125,7 @@ def test_bad_input_gives_one_line_and_exit_2(tv, tmp_path):
     bad[1, 2, 2] = np.nan
     src = tmp_path / "nan.tvf"
     write_stream(src, bad)
-    r = run([tv("tv-smear"), "-i", str(src), "-o", str(tmp_path / "o.tvf")])
+    r = run([tv("tv-smear"), "-q", "-i", str(src), "-o", str(tmp_path / "o.tvf")])  # -q: only the error
     err = r.stderr.decode().strip()
     assert r.returncode == 2 and "NaN" in err and len(err.splitlines()) == 1, err
     # a background plate of the wrong size
@@ -178,7 +178,8 @@ def test_example_pipeline_runs_on_small_input(tmp_path):
 
 ROTATE_SHORT = ("rotate: the puppets turn in place and their texture is close to the set's, so the threshold keeps "
                 "only fragments of them (even against a clean plate) and their rigid motion is poorly determined; "
-                "the true blur is small (the stills are at 70.8 dB) and the defaults reach about 67 dB")
+                "the true blur is small (the stills are at 70.8 dB) and the defaults reach about 69.3 dB (the "
+                "forward-backward check removes the wrong matches; the fragments' blur stays inexact)")
 
 
 @pytest.mark.parametrize("motion", [

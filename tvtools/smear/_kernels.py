@@ -9,7 +9,23 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit, prange
+
+
+def _quiet_spin() -> None:
+    """Idle OpenMP threads sleep after a short spin (tv-aeiflow's ``quiet_spin``: on busy cores spinning
+    threads slow the parallel kernels down severalfold). It must run before the first parallel kernel of
+    the process starts the threads, so here, before tv-smear's own kernels (the mode plate, Eq. 5), which
+    come before the TV-L1's."""
+    try:
+        from tvtools.aeiflow.api import quiet_spin
+    except ImportError:  # pragma: no cover - an older tv-aeiflow
+        return
+    quiet_spin()
+
+
+_quiet_spin()
+
+from numba import njit, prange  # noqa: E402
 
 #: least sub-steps of a comet-weighted half (the midpoint rule of the exponential)
 COMET_MIN = 16
@@ -116,3 +132,58 @@ def mode_plate(gray, data, tol, out):
             for r in range(bk, bk + best):
                 acc += data[order[r], p, c]
             out[p, c] = acc / best
+
+
+
+@njit(cache=True, nogil=True)
+def ncc_local(win, t, m, use_mask, plain, out):
+    """Direct NCC of template ``t`` (h, w) at every placement wholly inside ``win`` (H, W) into ``out``
+    (H - h + 1, W - w + 1), float64: Eq. 4, zero-mean unless ``plain``; with ``use_mask`` only the pixels
+    where ``m`` (h, w) is nonzero count (masked NCC). The numpy reference is
+    :func:`tvtools.smear.matching.ncc_direct`."""
+    h, w = t.shape
+    oh, ow = out.shape
+    n = 0.0
+    st = 0.0
+    stt = 0.0
+    for y in range(h):
+        for x in range(w):
+            if (not use_mask) or m[y, x] != 0:
+                tv = float(t[y, x])
+                n += 1.0
+                st += tv
+                stt += tv * tv
+    if n < 1:
+        out[:] = 0.0
+        return
+    tden = stt if plain else max(stt - st * st / n, 0.0)
+    den = np.empty((oh, ow), np.float64)
+    dmax = 0.0
+    for i in range(oh):
+        for j in range(ow):
+            s1 = 0.0
+            s2 = 0.0
+            sn = 0.0
+            for y in range(h):
+                for x in range(w):
+                    if (not use_mask) or m[y, x] != 0:
+                        v = float(win[i + y, j + x])
+                        s1 += v
+                        s2 += v * v
+                        sn += v * float(t[y, x])
+            if plain:
+                out[i, j] = sn
+                d = math.sqrt(max(s2, 0.0) * tden)
+            else:
+                out[i, j] = sn - s1 * st / n
+                d = math.sqrt(max(s2 - s1 * s1 / n, 0.0) * tden)
+            den[i, j] = d
+            if d > dmax:
+                dmax = d
+    tiny = (1e-6 if use_mask else 1e-9) * max(dmax, 1e-30)
+    for i in range(oh):
+        for j in range(ow):
+            if den[i, j] > tiny:
+                out[i, j] = min(1.0, max(-1.0, out[i, j] / den[i, j]))
+            else:
+                out[i, j] = 0.0

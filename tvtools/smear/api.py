@@ -17,6 +17,7 @@ accumulation of both halves -> compositing with the static pixel.
 from __future__ import annotations
 
 import math
+import os
 import time
 from collections import deque
 from dataclasses import dataclass, field
@@ -36,6 +37,9 @@ REFINE = ("none", "fast", "balanced", "accurate")
 
 #: automatic foreground: only blobs matched at least this well give evidence of occluders
 FG_SCORE = 0.6
+#: the masked search (``match="frame"``) is skipped for a blob whose Eq. 4 match explains the next frame
+#: within this fraction of ``max_residual`` (the texture could not explain it much better)
+SKIP_RESIDUAL = 0.25
 #: the static image S behind moving pixels (see Smearer._fill)
 FILLS = ("neighbours", "plate", "frame")
 
@@ -93,8 +97,13 @@ class SmearParams:
         motion is unknown (from the other side); a blob that no motion explains better is static.
     engine : {"numba", "numpy"}
         Eq. 5 kernel or its numpy reference.
+    consistency : float
+        Forward-backward check: a blob's motion into a neighbour is kept only if, for at least this fraction
+        of its pixels, the neighbour's motion back leads home (within 1.5 px + 20 % of the displacement);
+        else it is unknown (see ``Smearer._consistency``). 0: no check.
     threads : int or None
-        Numba threads of the TV-L1 (default: tv-aeiflow's choice).
+        Threads of the blob tracking (blobs in parallel) and Numba threads of the TV-L1 (default: the
+        cores, and tv-aeiflow's choice); the result does not depend on it.
     """
 
     shutter: float
@@ -116,6 +125,7 @@ class SmearParams:
     max_residual: float = 0.02
     engine: str = "numba"
     threads: int | None = None
+    consistency: float = 0.5
 
     def check(self) -> None:
         if not (math.isfinite(self.shutter) and self.shutter >= 0):
@@ -144,6 +154,8 @@ class SmearParams:
             raise InputError(f"match must be frame or moving, got {self.match!r}")
         if not (math.isfinite(self.max_residual) and self.max_residual > 0):
             raise InputError(f"max_residual must be > 0, got {self.max_residual}")
+        if not (math.isfinite(self.consistency) and 0 <= self.consistency <= 1):
+            raise InputError(f"consistency must be a fraction in [0, 1], got {self.consistency}")
         if self.engine not in ("numba", "numpy"):
             raise InputError(f"engine must be numba or numpy, got {self.engine!r}")
         if isinstance(self.weight, str):
@@ -162,6 +174,8 @@ class Stats:
     verified: int = 0
     static_blobs: int = 0
     rejected: int = 0
+    masked_searches: int = 0
+    inconsistent: int = 0
     seconds: dict = field(default_factory=lambda: dict(segment=0.0, track=0.0, correct=0.0, smear=0.0))
     scores: list = field(default_factory=list)
 
@@ -278,7 +292,8 @@ class Smearer:
         if not a.blobs:
             return dest
         t0 = time.perf_counter()
-        kw = dict(plain=self.p.ncc == "plain", min_score=self.p.min_score, radius=self.p.search)
+        kw = dict(plain=self.p.ncc == "plain", min_score=self.p.min_score, radius=self.p.search,
+                  threads=self.p.threads or min(os.cpu_count() or 1, 8))
         silhouette = track_blobs(a.gray, a.labels0, a.blobs, b.moving_image, b.blobs, **kw)
         rigids = silhouette
         lab = a.labels[a.ys, a.xs]
@@ -286,17 +301,34 @@ class Smearer:
             # both matches, Eq. 4 on the moving image (the silhouette counts: flat blobs) and the masked NCC
             # on the frame (only the blob's texture counts: fragments, occlusion); per blob the one whose
             # motion explains frame b best (median |a(x) - b(x')| over the blob's thresholded pixels)
-            masked = track_blobs(a.gray, a.labels0, a.blobs, b.moving_image, b.blobs, gray_b=b.gray, **kw)
+            # the masked search is skipped for a blob whose Eq. 4 match already explains frame b within
+            # SKIP_RESIDUAL of the tolerance
             core = a.labels0[a.ys, a.xs] > 0
+            tol = self.p.max_residual * self.range
+            res_s, need = [], []
+            for k, (blob, rs) in enumerate(zip(a.blobs, silhouette, strict=True)):
+                chk = (lab == blob.label) & core
+                xs, ys = a.xs[chk], a.ys[chk]
+                rr = math.nan if rs is None else residual(a.gray, ys, xs, b.gray, np.stack(rs.apply(xs, ys), -1))
+                res_s.append(rr)
+                if not (rs is not None and rr <= SKIP_RESIDUAL * tol):
+                    need.append(k)
+            masked = [None] * len(a.blobs)
+            if need:
+                sub = track_blobs(a.gray, a.labels0, [a.blobs[k] for k in need], b.moving_image, b.blobs,
+                                  gray_b=b.gray, **kw)
+                for k, r in zip(need, sub, strict=True):
+                    masked[k] = r
+            self.stats.masked_searches += len(need)
             rigids = []
-            for blob, rs, rm in zip(a.blobs, silhouette, masked, strict=True):
+            for blob, rs, rm, r0 in zip(a.blobs, silhouette, masked, res_s, strict=True):
                 if rs is None or rm is None:
                     rigids.append(rs if rm is None else rm)
                     continue
                 chk = (lab == blob.label) & core
                 xs, ys = a.xs[chk], a.ys[chk]
-                res = [residual(a.gray, ys, xs, b.gray, np.stack(r.apply(xs, ys), -1)) for r in (rs, rm)]
-                rigids.append(rm if res[1] < res[0] or not math.isfinite(res[0]) else rs)
+                r1 = residual(a.gray, ys, xs, b.gray, np.stack(rm.apply(xs, ys), -1))
+                rigids.append(rm if r1 < r0 or not math.isfinite(r0) else rs)
         self.stats.blobs += len(a.blobs)
         self.stats.matched += sum(r is not None for r in rigids)
         self.stats.scores += [r.score for r in rigids if r is not None]
@@ -357,6 +389,50 @@ class Smearer:
                 dest[sel] = np.nan           # no motion explains it: unknown
                 self.stats.rejected += int(r is not None)
         return dest
+
+    def _consistency(self, a: _Frame, b: _Frame) -> None:
+        """Forward-backward check of both trackings between neighbours a and b: a blob's motion (a into b,
+        or b into a) is kept only if for at least ``consistency`` of its pixels the other direction's motion,
+        looked up at the destination (nearest pixel), leads back within 1.5 px + 20 % of the displacement;
+        otherwise it is unknown (NaN: from the other side, or not smeared). A wrong match (a fragment that
+        fits somewhere it did not go) is rarely confirmed by the reverse search; a true one is. Blobs that
+        did not move (below ``min_motion``) pass."""
+        H, W = a.gray.shape
+        maps = {}
+        for f, dest in ((a, a.fwd), (b, b.bwd)):
+            m = np.full((H, W, 2), np.nan, np.float64)
+            if dest is not None and f.ys.size:
+                m[f.ys, f.xs, 0] = dest[:, 0] - f.xs
+                m[f.ys, f.xs, 1] = dest[:, 1] - f.ys
+            maps[id(f)] = m
+        for f, g in ((a, b), (b, a)):
+            dest = f.fwd if f is a else f.bwd
+            if dest is None or not f.blobs:
+                continue
+            back = maps[id(g)]
+            lab = f.labels[f.ys, f.xs]
+            p0 = np.stack([f.xs, f.ys], -1).astype(np.float64)
+            for blob in f.blobs:
+                sel = lab == blob.label
+                d = dest[sel]
+                known = np.isfinite(d[:, 0])
+                if not known.any():
+                    continue
+                mag = np.hypot(*(d - p0[sel]).T)
+                if np.nanmedian(mag) < self.p.min_motion:
+                    continue
+                ix, iy = np.rint(d[:, 0]), np.rint(d[:, 1])
+                inside = known & (ix >= 0) & (ix < W) & (iy >= 0) & (iy < H)
+                err = np.full(d.shape[0], np.inf)
+                ii = np.nonzero(inside)[0]
+                v = back[iy[ii].astype(np.intp), ix[ii].astype(np.intp)]
+                e = np.hypot(*(d[ii] + v - p0[sel][ii]).T)
+                err[ii] = np.where(np.isfinite(e), e, np.inf)
+                ok = err <= 1.5 + 0.2 * np.where(np.isfinite(mag), mag, 0.0)
+                if ok.sum() < self.p.consistency * sel.sum():
+                    dest[sel] = np.nan
+                    self.stats.inconsistent += 1
+            f._dense.clear()
 
     def _foreground_evidence(self, pred, covered, b: _Frame) -> None:
         """Automatic occluders: where a blob is predicted (well inside its outline) and would be visible
@@ -504,6 +580,8 @@ class Smearer:
             prev = self.window[-1]
             prev.fwd = self._track(prev, cur)
             cur.bwd = self._track(cur, prev)
+            if self.p.consistency > 0:
+                self._consistency(prev, cur)
         self.window.append(cur)
         out = []
         while self.next_out <= cur.index - self.lag:

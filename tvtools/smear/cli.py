@@ -161,54 +161,61 @@ class _Linear:
         return np.where(same, original, code.astype(dtype))
 
 
+def _read(r):
+    """One frame of ``r`` (a :class:`StopAtError`), or None at its end, at its first error, or on Ctrl-C while
+    waiting for input (then ``r.interrupted`` is set: the frames read so far are smeared and written, and the
+    interrupt is raised again once they are out)."""
+    if getattr(r, "interrupted", False):
+        return None
+    try:
+        return r.read()
+    except KeyboardInterrupt:
+        r.interrupted = True
+        return None
+
+
 def run_smear(o: Options) -> None:
     import numpy as np
 
+    from tvtools.cli.common import StopAtError
     from tvtools.frames import open_reader
     from tvtools.frames.model import Frame
 
     from .api import Smearer, SmearParams
-    from .background import PlateSampler
+    from .background import PlateSampler, estimate_plate
     from .splat import parse_weight
 
     weight = parse_weight(o.weight)
-    with open_reader(o.input, format=o.input_format) as r:
+    with open_reader(o.input, format=o.input_format) as r0:
+        r = StopAtError(r0)
+        r.interrupted = False
         h = r.header
         if h.is_bayer:
             raise UserError("tv-smear needs demosaiced frames (mono or RGB); run tv-convert --demosaic first")
         lin = _Linear(h, o.linearize)
         shape = h.shape if len(h.shape) == 3 else h.shape + (1,)
-        buffered = []
         plate = None
         vr0 = float(h.white_level - h.black_level) if h.white_level > h.black_level else None
         if vr0 is None or lin.t is not None:
             vr0 = 1.0 if (lin.t is not None or np.dtype(h.np_dtype).kind == "f") else float(
                 np.iinfo(h.np_dtype).max)
+        from_pipe = False
         if o.background not in ("median", "mode"):
             plate = read_image(o.background, "--background", shape)
             plate = lin.decode(plate)
         elif o.input != "-":
-            # a re-readable input: the median over frames spread across the whole stream (a first pass)
+            # a re-readable input: the plate of frames spread across the whole stream (a first pass); a stream
+            # that goes bad ends this pass like a clean end: the plate of the good frames (the second pass stops
+            # at the same error, after smearing them)
             sampler = PlateSampler(o.median_frames)
             with open_reader(o.input, format=o.input_format) as r1:
-                for f in r1:
+                for f in StopAtError(r1):
                     sampler.add(lin.decode(f.data))
             if sampler.seen:
                 plate = sampler.plate(o.background, threshold=o.threshold, value_range=vr0)
                 log(f"background: {o.background} of {len(sampler.frames)} of {sampler.seen} frames")
         else:
-            # a pipe: the median over the first frames, which are held and then processed
-            while len(buffered) < o.median_frames:
-                f = r.read()
-                if f is None:
-                    break
-                buffered.append(f)
-            if buffered:
-                from .background import estimate_plate
-
-                plate = estimate_plate([lin.decode(f.data) for f in buffered], o.background, threshold=o.threshold,
-                                       value_range=vr0)
-                log(f"background: {o.background} of the first {len(buffered)} frames")
+            from_pipe = True  # the plate of the first --median-frames frames (held until then; see below)
         foreground = None
         if o.foreground == "auto":
             foreground = "auto"
@@ -217,25 +224,26 @@ def run_smear(o: Options) -> None:
             fg2 = fgimg if fgimg.ndim == 2 else fgimg.max(axis=2)
             foreground = fg2 > 0.5 * float(fg2.max()) if fg2.max() > 0 else np.zeros(fg2.shape, bool)
         period = 1.0 / h.fps if h.fps else None
-        first = buffered[0] if buffered else r.read()
-
-        def frames():
-            yield from buffered[1:] if buffered else ()
-            while (f := r.read()) is not None:
-                yield f
-
+        buffered = []  # frames read and not yet pushed
+        first = _read(r)
+        if first is not None:
+            buffered.append(first)
+            if period is None:
+                second = _read(r)
+                if second is not None:
+                    buffered.append(second)
+                    period = second.meta.t_mid - first.meta.t_mid
+                    if not period > 0:
+                        period = None
         if first is None:
+            if r.interrupted:
+                raise KeyboardInterrupt
+            r.raise_error()
             out_h = h.with_history("tv-smear", {"shutter": o.shutter})
             with output_stream(o.output, out_h, format=o.format):
                 pass
             warn("no input frames")
             return
-        it = frames()
-        second = next(it, None)
-        if period is None and second is not None:
-            period = second.meta.t_mid - first.meta.t_mid
-            if not period > 0:
-                period = None
         s = parse_shutter(o.shutter, period)
         value_range = float(h.white_level - h.black_level) if h.white_level > h.black_level else None
         params = SmearParams(shutter=s, path=o.path, threshold=o.threshold, value_range=value_range,
@@ -243,9 +251,6 @@ def run_smear(o: Options) -> None:
                              refine=o.refine,
                              max_correction=o.max_correction, weight=weight, foreground=foreground, fill=o.fill,
                              match=o.match, max_residual=o.max_residual, engine=o.engine, threads=o.threads)
-        if plate is None:
-            plate = lin.decode(first.data).astype(np.float64)
-        sm = Smearer(plate, params, dtype=np.float64 if lin.t is not None else h.np_dtype)
         out_h = h.with_history("tv-smear", {"shutter_s": s, "shutter": o.shutter, "path": o.path,
                                             "threshold": o.threshold, "weight": weight.spec(), "refine": o.refine,
                                             "fill": o.fill, "match": o.match, "max_residual": o.max_residual,
@@ -253,8 +258,18 @@ def run_smear(o: Options) -> None:
                                             "foreground": o.foreground})
         pending = {}
         t_start = time.perf_counter()
+        # the output (its header) is open from the first frame on, also while a pipe's plate frames are held
         with output_stream(o.output, out_h, format=o.format) as w, \
                 Progress(r.n_frames, quiet=o.quiet, label="frames") as prog:
+            if from_pipe:
+                while len(buffered) < o.median_frames and (f := _read(r)) is not None:
+                    buffered.append(f)
+                plate = estimate_plate([lin.decode(f.data) for f in buffered], o.background,
+                                       threshold=o.threshold, value_range=vr0)
+                log(f"background: {o.background} of the first {len(buffered)} frames")
+            if plate is None:
+                plate = lin.decode(first.data).astype(np.float64)
+            sm = Smearer(plate, params, dtype=np.float64 if lin.t is not None else h.np_dtype)
 
             def emit(outs):
                 for arr, _t in outs:
@@ -265,14 +280,25 @@ def run_smear(o: Options) -> None:
                     w.write(Frame(np.ascontiguousarray(data.reshape(src.data.shape)), meta))
                     prog.update()
 
+            def frames():
+                yield from buffered
+                buffered.clear()
+                while (f := _read(r)) is not None:
+                    yield f
+
             try:
-                for f in (first, *((second,) if second is not None else ()), *it):
+                for f in frames():
                     pending[sm.count] = f
                     emit(sm.push(lin.decode(f.data), f.meta.t_mid))
-                emit(sm.finish())
             except UserError:
                 emit(sm.finish())  # frames already computed reach downstream before the error
                 raise
+            # a clean end, the first stream error or Ctrl-C while waiting for input: every output the frames
+            # read determine, then the error (no end record) or the interrupt (the output finished)
+            emit(sm.finish())
+            if r.interrupted:
+                raise KeyboardInterrupt
+            r.raise_error()
     st = sm.stats
     el = time.perf_counter() - t_start
     sec = st.seconds

@@ -62,11 +62,12 @@ def wrap_half_turn(a: float) -> float:
     return float(a - math.pi * math.ceil((a - math.pi / 2) / math.pi))
 
 
-def rotated_template(source: np.ndarray, blob: Blob, phi: float) -> tuple[np.ndarray, float, float]:
+def rotated_template(source: np.ndarray, blob: Blob, phi: float, origin=(0, 0)) -> tuple[np.ndarray, float, float]:
     """The blob's masked intensities rotated by ``phi`` about its centroid.
 
-    ``source``: the frame's grayscale with every pixel outside this blob set to 0. Returns
-    (T, oy, ox): the template (h, w) float32 and the centroid's position in it (row, column).
+    ``source``: the frame's grayscale with every pixel outside this blob set to 0 (or a crop of it whose
+    pixel [0, 0] is the image's pixel ``origin`` = (row, column)). Returns (T, oy, ox): the template
+    (h, w) float32 and the centroid's position in it (row, column).
     """
     from scipy import ndimage
 
@@ -82,17 +83,18 @@ def rotated_template(source: np.ndarray, blob: Blob, phi: float) -> tuple[np.nda
     gy, gx = np.mgrid[y0 : y1 + 1, x0 : x1 + 1].astype(np.float64)
     gx -= cx
     gy -= cy
-    sx = c * gx + s * gy + cx
-    sy = -s * gx + c * gy + cy
+    sx = c * gx + s * gy + cx - origin[1]
+    sy = -s * gx + c * gy + cy - origin[0]
     t = ndimage.map_coordinates(source, [sy, sx], order=1, mode="constant", cval=0.0, prefilter=False)
     return t.astype(np.float32), cy - y0, cx - x0
 
 
 def rotated_mask(blob: Blob, phi: float, shape) -> np.ndarray:
     """The blob's support rotated like :func:`rotated_template` (same grid ``shape``): bool (h, w)."""
-    src = np.zeros((int(blob.ys.max()) + 2, int(blob.xs.max()) + 2), np.float32)
-    src[blob.ys, blob.xs] = 1.0
-    return rotated_template(src, blob, phi)[0] > 0.5
+    y0, x0 = int(blob.ys.min()) - 2, int(blob.xs.min()) - 2  # a zero rim: bilinear samples fade out as before
+    src = np.zeros((int(blob.ys.max()) - y0 + 3, int(blob.xs.max()) - x0 + 3), np.float32)
+    src[blob.ys - y0, blob.xs - x0] = 1.0
+    return rotated_template(src, blob, phi, origin=(y0, x0))[0] > 0.5
 
 
 def _box_sums(img: np.ndarray, h: int, w: int) -> np.ndarray:
@@ -103,17 +105,45 @@ def _box_sums(img: np.ndarray, h: int, w: int) -> np.ndarray:
     return ii[h:, w:] - ii[:-h, w:] - ii[h:, :-w] + ii[:-h, :-w]
 
 
-def ncc_map(image: np.ndarray, template: np.ndarray, *, plain: bool = False, mask=None) -> np.ndarray:
+def _spectrum(img: np.ndarray, fs, cache, key):
+    """rfft2 of ``img`` at size ``fs``, kept in ``cache`` (a dict, or None) under (key, fs)."""
+    from scipy import fft as sfft
+
+    if cache is None or key is None:
+        return sfft.rfft2(img, fs)
+    k = (key, tuple(fs))
+    if k not in cache:
+        cache[k] = sfft.rfft2(img, fs)
+    return cache[k]
+
+
+def _fft_size(shape, h, w, pad):
+    """The transform size of a full correlation of an image ``shape`` with an (h, w) kernel, at least that of
+    a (pad[0], pad[1]) one (so that kernels of one blob's rotations share the image's transforms)."""
+    from scipy import fft as sfft
+
+    ph, pw = (h, w) if pad is None else (max(h, pad[0]), max(w, pad[1]))
+    return [sfft.next_fast_len(shape[0] + ph - 1, True), sfft.next_fast_len(shape[1] + pw - 1, True)]
+
+
+def ncc_map(image: np.ndarray, template: np.ndarray, *, plain: bool = False, mask=None, cache=None, key=None,
+            pad=None) -> np.ndarray:
     """Normalised cross-correlation (Eq. 4) of ``template`` at every offset of a full correlation with
     ``image`` (both zero outside): array (H + h - 1, W + w - 1), element [i, j] for the template's
     top-left pixel at (i - h + 1, j - w + 1). ``plain``: Eq. 4 as printed; else zero-mean.
 
     ``mask`` (h, w) bool: only the template's support counts (masked NCC, Padfield 2010): the window's
     sums run over the pixels under the mask, so the blob's own texture is compared with what the image
-    shows under it, whatever surrounds it."""
-    from scipy.signal import fftconvolve
+    shows under it, whatever surrounds it.
+
+    ``cache`` (dict), ``key`` (hashable: which image this is) and ``pad`` ((h, w) at least): the image's
+    transforms are kept and reused by later calls with the same key (the rotations of one template); the
+    scores do not change."""
+    from scipy import fft as sfft
 
     h, w = template.shape
+    full = (image.shape[0] + h - 1, image.shape[1] + w - 1)
+    fs = _fft_size(image.shape, h, w, pad)
     t = template.astype(np.float64)
     if mask is not None:
         m = np.asarray(mask, np.float64)
@@ -122,12 +152,16 @@ def ncc_map(image: np.ndarray, template: np.ndarray, *, plain: bool = False, mas
             return np.zeros((image.shape[0] + h - 1, image.shape[1] + w - 1))
         t = t * m
         img = image.astype(np.float64)
-        mf = m[::-1, ::-1]
-        s1 = fftconvolve(img, mf, mode="full")
-        s2 = fftconvolve(img * img, mf, mode="full")
+        # the three full correlations share their transforms: 4 forward and 3 inverse FFTs, not 9 (2 with
+        # the image's cached)
+        fi = _spectrum(img, fs, cache, None if key is None else (key, "i"))
+        fi2 = _spectrum(img * img, fs, cache, None if key is None else (key, "i2"))
+        fm, ft = sfft.rfft2(m[::-1, ::-1], fs), sfft.rfft2(t[::-1, ::-1], fs)
+        s1 = sfft.irfft2(fi * fm, fs)[: full[0], : full[1]]
+        s2 = sfft.irfft2(fi2 * fm, fs)[: full[0], : full[1]]
+        num = sfft.irfft2(fi * ft, fs)[: full[0], : full[1]]
         st = float(t.sum())
         stt = float((t * t).sum())
-        num = fftconvolve(img, t[::-1, ::-1], mode="full")
         if plain:
             den = np.sqrt(np.maximum(s2, 0.0) * stt)
         else:
@@ -141,18 +175,80 @@ def ncc_map(image: np.ndarray, template: np.ndarray, *, plain: bool = False, mas
     n = float(h * w)
     s1 = _box_sums(image, h, w)
     s2 = _box_sums(np.square(image, dtype=np.float64), h, w)
+    fi = _spectrum(image.astype(np.float64), fs, cache, None if key is None else (key, "i"))
     if plain:
-        num = fftconvolve(image.astype(np.float64), t[::-1, ::-1], mode="full")
+        num = sfft.irfft2(fi * sfft.rfft2(t[::-1, ::-1], fs), fs)[: full[0], : full[1]]
         den = np.sqrt(np.maximum(s2, 0.0) * float((t * t).sum()))
     else:
         t0 = t - t.mean()
-        num = fftconvolve(image.astype(np.float64), t0[::-1, ::-1], mode="full")
+        num = sfft.irfft2(fi * sfft.rfft2(t0[::-1, ::-1], fs), fs)[: full[0], : full[1]]
         den = np.sqrt(np.maximum(s2 - s1 * s1 / n, 0.0) * float((t0 * t0).sum()))
     tiny = 1e-9 * max(float(den.max()), 1e-30)
     out = np.zeros_like(num)
     ok = den > tiny
     out[ok] = num[ok] / den[ok]
     return np.clip(out, -1.0, 1.0)
+
+
+def ncc_direct(window: np.ndarray, template: np.ndarray, *, plain: bool = False, mask=None) -> np.ndarray:
+    """The same scores as :func:`ncc_map`, computed directly, at every placement of ``template`` (h, w)
+    wholly inside ``window`` (H, W): array (H - h + 1, W - w + 1), element [i, j] for the template's
+    top-left pixel at (i, j). Cheaper than FFTs for the few placements of a local search (a +-3 px
+    search: 49 dot products of the template's size)."""
+    from numpy.lib.stride_tricks import sliding_window_view
+
+    h, w = template.shape
+    win = np.asarray(window, np.float64)
+    t = template.astype(np.float64)
+    V = sliding_window_view(win, (h, w))
+    V2 = sliding_window_view(win * win, (h, w))
+    if mask is not None:
+        m = np.asarray(mask, np.float64)
+        n = float(m.sum())
+        if n < 1:
+            return np.zeros(V.shape[:2])
+        t = t * m
+        s1 = np.tensordot(V, m, axes=([2, 3], [0, 1]))
+        s2 = np.tensordot(V2, m, axes=([2, 3], [0, 1]))
+        num = np.tensordot(V, t, axes=([2, 3], [0, 1]))
+        st, stt = float(t.sum()), float((t * t).sum())
+        if plain:
+            den = np.sqrt(np.maximum(s2, 0.0) * stt)
+        else:
+            num = num - s1 * st / n
+            den = np.sqrt(np.maximum(s2 - s1 * s1 / n, 0.0) * max(stt - st * st / n, 0.0))
+        rel = 1e-6
+    else:
+        n = float(h * w)
+        s2 = V2.sum(axis=(2, 3))
+        if plain:
+            num = np.tensordot(V, t, axes=([2, 3], [0, 1]))
+            den = np.sqrt(np.maximum(s2, 0.0) * float((t * t).sum()))
+        else:
+            s1 = V.sum(axis=(2, 3))
+            t0 = t - t.mean()
+            num = np.tensordot(V, t0, axes=([2, 3], [0, 1]))
+            den = np.sqrt(np.maximum(s2 - s1 * s1 / n, 0.0) * float((t0 * t0).sum()))
+        rel = 1e-9
+    tiny = rel * max(float(den.max()), 1e-30)
+    out = np.zeros_like(num)
+    ok = den > tiny
+    out[ok] = num[ok] / den[ok]
+    return np.clip(out, -1.0, 1.0)
+
+
+def _ncc_local(win, template, *, plain=False, mask=None, engine: str = "numba") -> np.ndarray:
+    """:func:`ncc_direct` by the Numba kernel (``engine="numba"``) or the numpy reference."""
+    if engine == "numpy":
+        return ncc_direct(win, template, plain=plain, mask=mask)
+    from ._kernels import ncc_local
+
+    h, w = template.shape
+    out = np.empty((win.shape[0] - h + 1, win.shape[1] - w + 1), np.float64)
+    m = np.ones((1, 1), np.uint8) if mask is None else np.ascontiguousarray(mask, np.uint8)
+    ncc_local(np.ascontiguousarray(win, np.float32), np.ascontiguousarray(template, np.float32), m,
+              mask is not None, bool(plain), out)
+    return out
 
 
 def _peak(m: np.ndarray) -> tuple[float, float, float]:
@@ -193,26 +289,29 @@ class Target:
             self.y0, self.y1 = int(nz[0].min()), int(nz[0].max()) + 1
             self.x0, self.x1 = int(nz[1].min()), int(nz[1].max()) + 1
 
-    def _crop(self, h, w):
+    def _crop(self, h, w, window=None):
         if not self.masked:
             y0, y1, x0, x1 = self.y0, self.y1, self.x0, self.x1
         else:
             H, W = self.full.shape
             y0, x0 = max(self.y0 - h, 0), max(self.x0 - w, 0)
             y1, x1 = min(self.y1 + h, H), min(self.x1 + w, W)
-        if self.window is not None:
-            wy0, wy1, wx0, wx1 = self.window
+        window = self.window if window is None else window
+        if window is not None:
+            wy0, wy1, wx0, wx1 = window
             y0, y1, x0, x1 = max(y0, wy0), min(y1, wy1), max(x0, wx0), min(x1, wx1)
         return self.full[y0:max(y1, y0), x0:max(x1, x0)], y0, x0
 
-    def search(self, template, oy, ox, *, plain=False, mask=None):
-        """Global search (within ``window`` if set): (score, cx', cy') where the template's centre lands
-        best; score -inf where the window holds nothing to search."""
+    def search(self, template, oy, ox, *, plain=False, mask=None, window=None, cache=None, pad=None):
+        """Global search (within ``window`` (y0, y1, x0, x1), else ``self.window``, if set): (score, cx', cy')
+        where the template's centre lands best; score -inf where the window holds nothing to search.
+        ``cache``, ``pad``: see :func:`ncc_map` (the same crop's transforms reused)."""
         h, w = template.shape
-        crop, y0, x0 = self._crop(h, w)
+        crop, y0, x0 = self._crop(h, w, window)
         if crop.size == 0:
             return -math.inf, math.nan, math.nan
-        m = ncc_map(crop, template, plain=plain, mask=mask if self.masked else None)
+        m = ncc_map(crop, template, plain=plain, mask=mask if self.masked else None, cache=cache,
+                    key=(y0, x0) + crop.shape, pad=pad)
         v, i, j = _peak(m)
         return v, x0 + (j - w + 1) + ox, y0 + (i - h + 1) + oy
 
@@ -229,16 +328,16 @@ class Target:
         sy1, sx1 = min(wy0 + h + 2 * r, H), min(wx0 + w + 2 * r, W)
         if sy1 > sy0 and sx1 > sx0:
             win[sy0 - wy0 : sy1 - wy0, sx0 - wx0 : sx1 - wx0] = self.full[sy0:sy1, sx0:sx1]
-        m = ncc_map(win, template, plain=plain, mask=mask if self.masked else None)
-        m = m[h - 1 : h + 2 * r, w - 1 : w + 2 * r]
+        m = _ncc_local(win, template, plain=plain, mask=mask if self.masked else None)
         v, i, j = _peak(m)
         return v, wx0 + j + ox, wy0 + i + oy
 
 
 def track_blob(source: np.ndarray, blob: Blob, target: Target, angles, *, plain: bool = False,
-               refine_angle: bool = True) -> Rigid | None:
+               refine_angle: bool = True, window=None) -> Rigid | None:
     """The best rigid motion of ``blob`` into ``target`` over the rotation candidates ``angles``
-    (radians), then a local refinement of the angle. None when the target has no moving pixels."""
+    (radians), then a local refinement of the angle. None when the target has no moving pixels.
+    ``window`` (y0, y1, x0, x1): the region of the target searched (default: ``target.window``)."""
     if target.empty:
         return None
     best = None
@@ -247,9 +346,13 @@ def track_blob(source: np.ndarray, blob: Blob, target: Target, angles, *, plain:
         t, oy, ox = rotated_template(source, blob, a)
         return t, (rotated_mask(blob, a, t.shape) if target.masked else None), oy, ox
 
+    # every rotation's template fits in d x d: one transform size, so the crop's transforms are shared
+    y0, y1, x0, x1 = blob.bbox
+    d = int(math.ceil(math.hypot(y1 - y0, x1 - x0))) + 3
+    cache: dict = {}
     for a in angles:
         t, m, oy, ox = tmpl(a)
-        v, cx, cy = target.search(t, oy, ox, plain=plain, mask=m)
+        v, cx, cy = target.search(t, oy, ox, plain=plain, mask=m, window=window, cache=cache, pad=(d, d))
         if best is None or v > best[0]:
             best = (v, a, cx, cy)
     v, a, cx, cy = best
@@ -284,7 +387,7 @@ def candidate_angles(blob: Blob, others: list[Blob]) -> list[float]:
 
 def track_blobs(gray_a: np.ndarray, labels_a: np.ndarray, blobs_a: list[Blob], moving_b: np.ndarray,
                 blobs_b: list[Blob], *, plain: bool = False, min_score: float = 0.5,
-                refine_angle: bool = True, gray_b=None, radius: int = 0) -> list[Rigid | None]:
+                refine_angle: bool = True, gray_b=None, radius: int = 0, threads: int = 1) -> list[Rigid | None]:
     """Rigid motion of every blob of frame a into frame b (None: no match scoring ``min_score``).
 
     ``gray_a``: frame a's grayscale; ``labels_a``: its blob labels; ``moving_b``: frame b's
@@ -294,24 +397,34 @@ def track_blobs(gray_a: np.ndarray, labels_a: np.ndarray, blobs_a: list[Blob], m
     ``radius`` > 0 (px): the search is local, a blob's displacement at most ``radius`` px (the search
     window: its bounding box widened by ``radius``; rotation candidates only from b's blobs whose centroid
     is that close and whose area is within a factor 4); 0: the paper's global search.
+    ``threads``: blobs tracked in parallel (the result does not depend on it).
     """
     target = Target(moving_b) if gray_b is None else Target(gray_b, moving=moving_b != 0)
-    out: list[Rigid | None] = []
-    for blob in blobs_a:
+
+    def one(blob):
         y0, y1, x0, x1 = blob.bbox
-        source = np.zeros_like(gray_a, dtype=np.float32)
+        source = np.zeros_like(gray_a, dtype=np.float32)  # the blob alone on a zero background
         sel = labels_a[y0:y1, x0:x1] == blob.label
         source[y0:y1, x0:x1][sel] = gray_a[y0:y1, x0:x1][sel]
         others = blobs_b
+        window = None
         if radius > 0:
             R = int(radius)
             others = [o for o in blobs_b if math.hypot(o.cx - blob.cx, o.cy - blob.cy) <= R + 0.5 * math.sqrt(
                 blob.area + o.area) and 0.25 <= o.area / blob.area <= 4.0]
-            target.window = (y0 - R, y1 + R, x0 - R, x1 + R)
+            window = (y0 - R, y1 + R, x0 - R, x1 + R)
         angles = candidate_angles(blob, others)
-        r = track_blob(source, blob, target, angles, plain=plain, refine_angle=refine_angle)
-        out.append(r if r is not None and r.score >= min_score else None)
-    return out
+        r = track_blob(source, blob, target, angles, plain=plain, refine_angle=refine_angle,
+                       window=window)
+        return r if r is not None and r.score >= min_score else None
+
+    if len(blobs_a) > 1 and threads > 1:
+        # blobs are independent; the FFTs and the Numba kernel release the GIL: one thread per core
+        from concurrent.futures import ThreadPoolExecutor
+
+        with ThreadPoolExecutor(min(threads, len(blobs_a))) as pool:
+            return list(pool.map(one, blobs_a))
+    return [one(b) for b in blobs_a]
 
 
 def residual(gray_a: np.ndarray, ys, xs, gray_b: np.ndarray, dest) -> float:
@@ -331,5 +444,5 @@ def residual(gray_a: np.ndarray, ys, xs, gray_b: np.ndarray, dest) -> float:
     return float(np.median(d)) if d.size else math.nan
 
 
-__all__ = ["Rigid", "Target", "candidate_angles", "ncc_map", "residual", "rotated_mask", "rotated_template",
+__all__ = ["Rigid", "Target", "candidate_angles", "ncc_direct", "ncc_map", "residual", "rotated_mask", "rotated_template",
            "track_blob", "track_blobs", "wrap_half_turn"]
