@@ -281,30 +281,78 @@ def section_skip(args):
           ["scene", "variant", "s", "time / default", "inner iterations", "tile-iterations visited", "all MAE / MEE"])
 
 
+_SPIN_CHILD = """
+import sys, time, numpy as np
+sys.path.insert(0, sys.argv[1])
+from tvtools.aeiflow import aei_flow
+d = dict(np.load(sys.argv[2]))
+aei_flow(d["I1"], d["B"], d["I2"], preset="balanced", threads=2)
+ts = []
+for _ in range(3):
+    t = time.perf_counter()
+    aei_flow(d["I1"], d["B"], d["I2"], preset="balanced", threads=2)
+    ts.append(time.perf_counter() - t)
+print(min(ts))
+"""
+
+
+def _old_spin_balanced() -> float | None:
+    """Balanced, 2 threads, in a child process with GNU OpenMP's default
+    spin (what tv-aeiflow ran with before it set GOMP_SPINCOUNT) and without
+    the per-level thread choice: the cause of the old 2-thread slowdown."""
+    import subprocess
+
+    triple("square", 0)
+    env = dict(os.environ, GOMP_SPINCOUNT="300000")
+    code = _SPIN_CHILD.replace("from tvtools.aeiflow import aei_flow",
+                               "from tvtools.aeiflow import aei_flow, solver\nsolver.TUNE_THREADS = False")
+    try:
+        out = subprocess.run([sys.executable, "-c", code, str(ROOT), str(CACHE / "square_0.npz")], env=env,
+                             capture_output=True, text=True, timeout=600, check=True).stdout
+        return float(out.split()[-1])
+    except (subprocess.SubprocessError, ValueError, IndexError):
+        return None
+
+
 def section_speed(args, peer_fns):
-    from tvtools.aeiflow import aei_flow
+    """Seconds per 225x320 field, best of 3, the configurations interleaved
+    (load drifts): 1 thread; 2 threads with the per-level choice between 2
+    and 1 (the default); 2 threads always."""
+    from tvtools.aeiflow import aei_flow, solver
 
     d = triple("square", 0)
-    rows = []
     sk = peer_fns.get("scikit-image TV-L1")
     lo, hi = min(d["I1"].min(), d["I2"].min()), max(d["I1"].max(), d["I2"].max())
-    for threads in (1, 2):
-        ref = None
-        if sk is not None:
-            ts = []
-            for _ in range(3):
-                ts.append(run_peer(*sk, d["I1"], d["I2"], lo, hi)[1])
-            ref = min(ts)
-            rows.append([str(threads), "scikit-image TV-L1 (2 frames)", f"{ref:.3f}", "1.00"])
-        for p in PRESETS:
-            aei_flow(d["I1"], d["B"], d["I2"], preset=p, threads=threads)
-            ts = []
-            for _ in range(3):
+    configs = [(1, True, "1"), (2, True, "2 (per-level choice, default)"), (2, False, "2 (always 2)")]
+    load0 = os.getloadavg()[0]
+    rows = []
+    ref = {}
+    if sk is not None:
+        ts = [run_peer(*sk, d["I1"], d["I2"], lo, hi)[1] for _ in range(3)]
+        ref = min(ts)
+        rows.append(["–", "scikit-image TV-L1 (2 frames)", f"{ref:.3f}", "1.00", "–"])
+    for p in PRESETS:
+        best = {c: np.inf for c in configs}
+        chosen = {}
+        for c in configs:
+            solver.TUNE_THREADS = c[1]
+            aei_flow(d["I1"], d["B"], d["I2"], preset=p, threads=c[0])
+        for _ in range(3):
+            for c in configs:
+                solver.TUNE_THREADS = c[1]
                 t = time.perf_counter()
-                aei_flow(d["I1"], d["B"], d["I2"], preset=p, threads=threads)
-                ts.append(time.perf_counter() - t)
-            rows.append([str(threads), f"AEI {p}", f"{min(ts):.3f}", f"{min(ts) / ref:.2f}" if ref else "–"])
-    table("225x320 AEI field: seconds (best of 3)", rows, ["threads", "method", "s", "/ scikit-image"])
+                res = aei_flow(d["I1"], d["B"], d["I2"], preset=p, threads=c[0])
+                best[c] = min(best[c], time.perf_counter() - t)
+                chosen[c] = "/".join(str(lv.threads) for lv in res.info.levels)
+        solver.TUNE_THREADS = True
+        for c in configs:
+            rows.append([c[2], f"AEI {p}", f"{best[c]:.3f}", f"{best[c] / ref:.2f}" if ref else "–", chosen[c]])
+    old = _old_spin_balanced()
+    if old is not None:
+        rows.append(["2 (always 2), GOMP default spin (before)", "AEI balanced", f"{old:.3f}",
+                     f"{old / ref:.2f}" if ref else "–", "2/2/2/2"])
+    table(f"225x320 AEI field: seconds (best of 3; load {load0:.1f} -> {os.getloadavg()[0]:.1f})", rows,
+          ["threads", "method", "s", "/ scikit-image", "threads per level (coarse to fine)"])
 
 
 def section_middlebury(args, peer_fns):
@@ -359,12 +407,15 @@ def main() -> int:
     ap.add_argument("--seeds", type=int, default=5, help="texture draws per scene (default 5)")
     ap.add_argument("--sections", default="scenes,camera,interp,skip,speed,middlebury")
     ap.add_argument("--threads", default="auto",
-                    help="threads for ours and OpenCV (default auto: the cores less the load, as tv-aeiflow does)")
+                    help="threads for ours and OpenCV (default auto: as tv-aeiflow chooses them)")
     ap.add_argument("--scenes", default="square,translate,windmill,fence", help="scenes of the scenes/interp sections")
     ap.add_argument("--plot", metavar="FILE.png", default=None,
                     help="also write the runtime-vs-error plot as PNG (needs matplotlib: the plot extra)")
     args = ap.parse_args()
     _plot.check(args.plot)
+    from tvtools.aeiflow.api import quiet_spin
+
+    quiet_spin()  # before OpenCV, scikit-image or numba start any threads
     if args.threads == "auto":
         from tvtools.aeiflow.api import auto_threads
 

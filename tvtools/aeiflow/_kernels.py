@@ -26,7 +26,12 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit, prange
+
+from .api import quiet_spin
+
+quiet_spin()  # before numba starts its OpenMP threads: see quiet_spin
+
+from numba import njit, prange  # noqa: E402
 
 TILE = 16
 

@@ -70,24 +70,43 @@ def _same_shape(*arrays):
         raise InputError(f"the images differ in size: {', '.join(f'{s[1]}x{s[0]}' for s in shapes)}")
 
 
-def auto_threads() -> int:
-    """All cores, less those the machine is already busy with (the 1-minute
-    load average): parallel kernels on oversubscribed cores wait for each
-    other at every barrier and end up slower than one thread."""
+#: GNU OpenMP spin count before a thread waiting at a barrier sleeps (see :func:`quiet_spin`).
+GOMP_SPIN = "1000"
+
+
+def quiet_spin() -> bool:
+    """Make idle OpenMP threads sleep after a short spin instead of spinning
+    for long (sets ``GOMP_SPINCOUNT``, unless the user set it or
+    ``OMP_WAIT_POLICY``). Numba's default threading layer here is GNU
+    OpenMP, whose threads spin at every barrier before they sleep; the
+    solvers launch thousands of short parallel regions, and on a machine
+    whose cores are busy with other work a spinning thread holds the core
+    its descheduled partner needs, so that 2 threads were 3-6x slower than 1
+    (docs/AEIFLOW.md, "Threads"). It only takes effect before the process
+    first starts Numba's (or any other) OpenMP threads. Returns whether it set it."""
     import os
 
+    if "GOMP_SPINCOUNT" in os.environ or "OMP_WAIT_POLICY" in os.environ:
+        return False
+    os.environ["GOMP_SPINCOUNT"] = GOMP_SPIN
+    return True
+
+
+def auto_threads() -> int:
+    """The default thread count: all the cores Numba may use. The solvers
+    then choose per pyramid level between these and one thread by timing a
+    warp of each (:class:`~tvtools.aeiflow.solver.ThreadTuner`), so a busy
+    machine costs at most one slower warp per level. (An earlier default,
+    the cores less the 1-minute load average, counted a long run's own
+    threads as load and fell back to one thread on an idle machine.)"""
     import numba
 
-    ncpu = numba.config.NUMBA_NUM_THREADS
-    try:
-        load = os.getloadavg()[0]
-    except (AttributeError, OSError):
-        return ncpu
-    return max(1, min(ncpu, int(ncpu - load + 0.5)))
+    return int(numba.config.NUMBA_NUM_THREADS)
 
 
 @contextlib.contextmanager
 def _threads(n: int | None):
+    quiet_spin()
     import numba
 
     n = auto_threads() if not n else n
@@ -151,7 +170,8 @@ def tvl1_flow(i0, i1, *, preset: str = "balanced", alpha: float | None = None, t
     init : ndarray (H, W, 2), optional
         Initial flow (e.g. the previous frame's).
     threads : int, optional
-        Numba threads (default: :func:`auto_threads`, all cores less the load).
+        Numba threads, at most (default: :func:`auto_threads`, all cores; per pyramid level the solver
+        falls back to one thread where a timed warp shows that is faster).
     backend : {"numba", "numpy"}
         ``numpy`` runs the plain references (slow; for tests).
     return_info : bool
@@ -295,7 +315,7 @@ def aei_flow(short1, long, short2, *, tau1: float = 0.0, tau2: float = 0.0, long
         data term over a grid of s values refined between grid points, or
         the paper's descent on the linearised, regularised L1.
     threads : int, optional
-        Numba threads (default: :func:`auto_threads`).
+        Numba threads, at most (default: :func:`auto_threads`; as for :func:`tvl1_flow`).
 
     Returns
     -------

@@ -530,7 +530,7 @@ def parse_floats(text: str | None, what: str, count: int | None = None) -> list[
 @click.option("--no-occlusion", is_flag=True, help="Interpolate by blending, ignoring the occlusion times.")
 @click.option("--frames-output", default=None, metavar="OUT", help="Interpolated frames' output; - (default) is stdout.")
 @click.option("--format", "format_", default=None, metavar="NAME", help="Format of the frame output.")
-@click.option("--threads", type=int, default=None, help="Numba threads (default: all cores).")
+@click.option("--threads", type=int, default=None, help="Numba threads, at most (default: all cores; per pyramid level one where a timed warp shows it is faster).")
 @common_options
 def cli(inputs, input_, output, mode, preset, alpha, beta, lam, theta, levels, factor, max_motion, warps, iterations,
         tol, s_step, edge, gaps, gain, linear, flo, png, png_field, arrows, max_flow, interpolate, times,

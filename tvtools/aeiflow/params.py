@@ -93,6 +93,18 @@ class Params:
         the pixels within max(``fuse_radii``) candidates for fusion.
     fuse_radii : tuple of int
         Offsets of the fusion's neighbours (px).
+    static_test : float
+        AEI with the ``search`` s-step: the no-motion test (see
+        :func:`tvtools.aeiflow.solver._static_test`) at the start of every
+        level but the coarsest and, with ``static_warps``, after every
+        warp's s step: pixels where w1 = w2 = 0 scores below ``static_test``
+        times the current flows (exact data term at the best s, summed over
+        a (2 ``static_radius`` + 1)^2 window) take no motion; 0: off. It
+        undoes the coarse levels' aliasing on repeated patterns (``fence``).
+    static_radius : int
+        Half-width of the no-motion test's window (px).
+    static_warps : bool
+        Also apply the no-motion test after every warp.
     """
 
     alpha: float = 0.01
@@ -125,6 +137,9 @@ class Params:
     fuse_radii: tuple = (2, 6)
     fuse_cap: float = 1e9
     fuse_jump: float = 0.25
+    static_test: float = 0.0
+    static_radius: int = 2
+    static_warps: bool = False
 
     def replace(self, **changes) -> Params:
         return dataclasses.replace(self, **{k: v for k, v in changes.items() if v is not None})
@@ -159,17 +174,22 @@ class Params:
             raise ValueError(f"spacing must be positive, got {self.spacing}")
         if not 0 <= self.fuse < 1:
             raise ValueError(f"fuse must be in [0, 1), got {self.fuse}")
+        if not 0 <= self.static_test <= 1:
+            raise ValueError(f"static_test must be in [0, 1], got {self.static_test}")
         if self.tol < 0 or self.level_tol < 0:
             raise ValueError("tolerances must be >= 0")
 
 
 #: AEI presets. ``paper`` is the paper's configuration: 5 levels, 10 warps,
-#: 10 iterations, no early stops, the descent step for s.
+#: 10 iterations, no early stops, the descent step for s (and no no-motion test).
+_STATIC = dict(static_test=0.6, static_warps=True)
 AEI_PRESETS = {
-    "fast": Params(warps=3, iterations=10, irls=1, spacing=1.5, s_grid=8, tol=0.02, level_tol=0.01, tile_tol=0.01),
-    "balanced": Params(warps=5, iterations=10, irls=1, s_grid=8, tol=0.005, level_tol=0.003, tile_tol=0.003),
+    "fast": Params(warps=3, iterations=10, irls=1, spacing=1.5, s_grid=8, tol=0.02, level_tol=0.01, tile_tol=0.01,
+                   **_STATIC),
+    "balanced": Params(warps=5, iterations=10, irls=1, s_grid=8, tol=0.005, level_tol=0.003, tile_tol=0.003,
+                       **_STATIC),
     "accurate": Params(warps=10, iterations=20, irls=4, spacing=0.5, tol=0.0005, level_tol=0.0005,
-                       tile_tol=2e-4, fuse=0.8, fuse_cap=0.02),
+                       tile_tol=2e-4, fuse=0.8, fuse_cap=0.02, static_test=0.4, static_warps=True),
     "paper": Params(levels=5, warps=10, iterations=10, tol=0.0, level_tol=0.0, tile_tol=-1.0, s_step="descent"),
 }
 

@@ -21,6 +21,10 @@ from .params import Params
 
 TILE = 16
 
+#: Let :class:`ThreadTuner` fall back to one thread where that is faster
+#: (False: always the threads asked for; the benchmark compares both).
+TUNE_THREADS = True
+
 
 def backend(name: str = "numba"):
     """The kernels: ``"numba"`` (compiled, parallel) or ``"numpy"`` (the references)."""
@@ -47,6 +51,8 @@ class LevelStats:
     possible: int = 0
     seconds: float = 0.0
     fused: int = 0
+    threads: int = 1
+    static: int = 0
 
     @property
     def visited_fraction(self) -> float:
@@ -67,7 +73,7 @@ class SolveInfo:
 
     def summary(self) -> str:
         parts = [f"{s.size[1]}x{s.size[0]}: {s.warps} warps, {s.iterations} it, "
-                 f"{100 * s.visited_fraction:.0f}% tiles" for s in self.levels]
+                 f"{100 * s.visited_fraction:.0f}% tiles, {s.threads} thr" for s in self.levels]
         return "; ".join(parts)
 
 
@@ -95,6 +101,72 @@ def _dilate(m: np.ndarray) -> np.ndarray:
     out[:, 1:] |= out[:, :-1].copy()
     out[:, :-1] |= out[:, 1:].copy()
     return out
+
+
+class ThreadTuner:
+    """Chooses, per pyramid level, between all the threads allowed and one.
+
+    The solvers run thousands of short parallel regions; on cores that are
+    busy with other work each region's barrier waits for a descheduled
+    thread, and more threads can be slower than one. At each level with
+    at least two warps the first warp runs with ``n`` threads and the second
+    with one; the remaining warps use whichever took less time per
+    tile-iteration visited. A level after one where ``n`` threads were
+    clearly faster (below ``CLEAR`` times one thread's time) skips the probe
+    and uses ``n``, so that on an idle machine the finest, costliest level
+    pays no single-threaded warp; the level after that probes again.
+    Results do not depend on the thread count (the parallel loops write
+    disjoint rows and reduce per row). ``n`` <= 1 or the numpy backend:
+    nothing to choose.
+    """
+
+    CLEAR = 0.75
+
+    def __init__(self, kernels: str):
+        self.numba = None
+        self.n = 1
+        if kernels == "numba":
+            import numba
+
+            self.numba = numba
+            self.n = numba.get_num_threads()
+        self.times: dict[int, float] = {}
+        self.probe = False
+        self.clear = False
+        self.chosen = self.n
+
+    def level(self, warps: int) -> None:
+        self.probe = TUNE_THREADS and self.n > 1 and warps >= 2 and not self.clear
+        self.times = {}
+        self.chosen = self.n
+
+    def end_level(self) -> None:
+        """After a level: whether the next one may skip its probe."""
+        if self.probe and len(self.times) == 2:
+            self.clear = self.times[self.n] < self.CLEAR * self.times[1]
+        else:
+            self.clear = False
+
+    def threads(self, warp: int) -> int:
+        """Threads for this warp (and set them)."""
+        if not self.probe:
+            t = self.n
+        elif len(self.times) < 2:
+            t = self.n if self.n not in self.times else 1
+        else:
+            t = min(self.times, key=self.times.get)
+        self.chosen = t
+        if self.numba is not None:
+            self.numba.set_num_threads(t)
+        return t
+
+    def record(self, threads: int, seconds: float, work: int) -> None:
+        if self.probe and len(self.times) < 2 and threads not in self.times:
+            self.times[threads] = seconds / max(1, work)
+
+    def restore(self) -> None:
+        if self.numba is not None:
+            self.numba.set_num_threads(self.n)
 
 
 def _levels(shape, p: Params) -> list[tuple[int, int]]:
@@ -143,6 +215,7 @@ def solve_tvl1(i0: np.ndarray, i1: np.ndarray, p: Params, init: np.ndarray | Non
     else:
         u1, u2 = _zeros(coarse, 2)
     lt = p.theta / p.alpha
+    tuner = ThreadTuner(kernels)
     for lev in range(len(sizes) - 1, -1, -1):
         t_lev = time.perf_counter()
         size = sizes[lev]
@@ -160,7 +233,10 @@ def solve_tvl1(i0: np.ndarray, i1: np.ndarray, p: Params, init: np.ndarray | Non
         warped = np.empty_like(img3)
         duals = _zeros(size, 4)
         active = np.ones(_tiles_shape(size), np.uint8)
+        tuner.level(p.warps)
         for wi in range(p.warps):
+            t_warp = time.perf_counter()
+            nthr = tuner.threads(wi)
             (K.warp3_cubic if cubic else K.warp3)(img3, u1, u2, warped)
             gx = np.ascontiguousarray(warped[..., 1])
             gy = np.ascontiguousarray(warped[..., 2])
@@ -178,11 +254,15 @@ def solve_tvl1(i0: np.ndarray, i1: np.ndarray, p: Params, init: np.ndarray | Non
                     active |= _dilate(moved).astype(np.uint8)
                 u1, u2 = m1, m2
             stats.warps += 1
+            tuner.record(nthr, time.perf_counter() - t_warp, vis + active.size)
             change = float(np.mean((u1 - b1) ** 2 + (u2 - b2) ** 2))
             if change < p.level_tol ** 2 or (p.tile_tol >= 0 and not active.any()):
                 break
         stats.seconds = time.perf_counter() - t_lev
+        stats.threads = tuner.chosen
+        tuner.end_level()
         info.levels.append(stats)
+    tuner.restore()
     info.seconds = time.perf_counter() - t_start
     return np.stack([u1, u2], axis=-1), info
 
@@ -244,6 +324,44 @@ def _fuse(K, img1, img2, blur, st: AEIState, v, active, tau1, tau2, p: Params) -
     return int(changed.sum())
 
 
+def static_score(img1: np.ndarray, img2: np.ndarray, blur: np.ndarray, nk: int, lam: float,
+                 eps: float) -> np.ndarray:
+    """(H, W) exact data term (Eq. 10 + lam Eq. 11, regularised L1) of no
+    motion, w1 = w2 = 0, at its best s on the grid s_k = k / nk: the paths
+    stay at x, so B_pred(s) = s I1(x) + (1 - s) I2(x) and Eq. 11 is
+    I1(x) - I2(x) for any gaps (the column of :func:`aei_s_table` for zero flows)."""
+    sk = (np.arange(nk + 1) / nk).astype(np.float32)
+    a, b, c = (np.asarray(x, np.float32)[..., None] for x in (img1, img2, blur))
+    z1 = sk * a + (1 - sk) * b - c
+    e2 = np.float32(eps * eps)
+    d1 = np.sqrt(z1 * z1 + e2).min(axis=2)
+    z2 = (a - b)[..., 0]
+    return (d1 + lam * np.sqrt(z2 * z2 + e2)).astype(np.float32)
+
+
+def _static_test(st: AEIState, table: np.ndarray, zero: np.ndarray, active, p: Params) -> int:
+    """Where no motion explains the three images better than the current
+    flows, take no motion: the aliasing guard for repeated patterns (the
+    coarse levels of ``fence`` give the static background the bars' motion,
+    which the linearised steps cannot undo). ``table``: the s table of the
+    current flows (:func:`aei_s_table`), ``zero``: :func:`static_score`.
+    Each pair's score is its data term at its best s, summed over a
+    (2 ``static_radius`` + 1)^2 window; the pixels of the active tiles whose
+    zero score is below ``static_test`` times the current one take
+    w1 = w2 = 0 (s unchanged). Returns the number of pixels changed."""
+    from scipy.ndimage import uniform_filter
+
+    size = 2 * p.static_radius + 1
+    cur = table.min(axis=2)
+    take = uniform_filter(zero, size, mode="nearest") < p.static_test * uniform_filter(cur, size, mode="nearest")
+    h, w = zero.shape
+    take &= np.repeat(np.repeat(active.astype(bool), TILE, 0), TILE, 1)[:h, :w]
+    take &= (st.w1x != 0) | (st.w1y != 0) | (st.w2x != 0) | (st.w2y != 0)
+    for arr in (st.w1x, st.w1y, st.w2x, st.w2y):
+        arr[take] = 0.0
+    return int(take.sum())
+
+
 def solve_aei(i1: np.ndarray, blur: np.ndarray, i2: np.ndarray, tau1: float, tau2: float, p: Params,
               kernels: str = "numba") -> tuple[AEIState, SolveInfo]:
     """w1, w2 (px per long exposure, in the long image's frame) and s in [0, 1].
@@ -269,6 +387,7 @@ def solve_aei(i1: np.ndarray, blur: np.ndarray, i2: np.ndarray, tau1: float, tau
     inv_cs = p.beta / p.theta if p.beta > 0 else 1e-6
     theta_s = p.theta if p.beta > 0 else 0.0
     search = p.s_step == "search"
+    tuner = ThreadTuner(kernels)
     for lev in range(len(sizes) - 1, -1, -1):
         t_lev = time.perf_counter()
         size = sizes[lev]
@@ -287,9 +406,19 @@ def solve_aei(i1: np.ndarray, blur: np.ndarray, i2: np.ndarray, tau1: float, tau
         coef = np.zeros(size + (12,), np.float32)
         table = np.zeros(size + (p.s_grid + 1,), np.float32) if search else None
         d1, d2, ds = _zeros(size, 4), _zeros(size, 4), _zeros(size, 2)
-        v1x, v1y, v2x, v2y, vs = (a.copy() for a in st.arrays())
         active = np.ones(_tiles_shape(size), np.uint8)
-        for _ in range(p.warps):
+        static = p.static_test > 0 and search and lev < len(sizes) - 1
+        if static:
+            zero = static_score(py1[lev], py2[lev], bl, p.s_grid, p.lam, p.eps)
+            K.aei_s_table(img1, img2, bl, st.w1x, st.w1y, st.w2x, st.w2y, tau1, tau2, p.spacing, p.lam, p.eps,
+                          active, table)
+            stats.static = _static_test(st, table, zero, active, p)
+        v1x, v1y, v2x, v2y, vs = (a.copy() for a in st.arrays())
+        tuner.level(p.warps)
+        for wi in range(p.warps):
+            t_warp = time.perf_counter()
+            nthr = tuner.threads(wi)
+            work = int(active.sum())
             before = [a.copy() for a in st.arrays()]
             K.aei_linearise(img1, img2, bl, *st.arrays(), tau1, tau2, p.spacing, active, coef)
             a1, a2, a3 = active.copy(), active.copy(), active.copy()
@@ -305,6 +434,12 @@ def solve_aei(i1: np.ndarray, blur: np.ndarray, i2: np.ndarray, tau1: float, tau
             else:
                 it3, vis3 = K.aei_inner_s(coef, st.w1x, st.w1y, st.w2x, st.w2y, st.s, vs, *ds, p.lam, inv_cs,
                                           theta_s, p.tau, p.eps, p.irls, p.iterations, p.tol, p.tile_tol, a3, gs)
+            if static and p.static_warps:
+                n_st = _static_test(st, table, zero, active, p)  # table: this warp's, of the current flows
+                if n_st:
+                    for src, dst in zip(st.arrays()[:4], (v1x, v1y, v2x, v2y), strict=True):
+                        dst[...] = src
+                stats.static += n_st
             if search and p.fuse > 0:
                 stats.fused += _fuse(K, img1, img2, bl, st, (v1x, v1y, v2x, v2y, vs), active, tau1, tau2, p)
             stats.iterations += it1 + it2 + it3
@@ -314,6 +449,7 @@ def solve_aei(i1: np.ndarray, blur: np.ndarray, i2: np.ndarray, tau1: float, tau
                 for name in ("w1x", "w1y", "w2x", "w2y"):
                     setattr(st, name, _median(K, getattr(st, name), p.median))
             stats.warps += 1
+            tuner.record(nthr, time.perf_counter() - t_warp, work + vis1 + vis2 + vis3)
             after = st.arrays()
             dflow = sum(np.abs(a - b) for a, b in zip(after[:4], before[:4], strict=True))
             change = float(np.mean(sum((a - b) ** 2 for a, b in zip(after[:4], before[:4], strict=True))))
@@ -325,6 +461,9 @@ def solve_aei(i1: np.ndarray, blur: np.ndarray, i2: np.ndarray, tau1: float, tau
             if change < p.level_tol ** 2:
                 break
         stats.seconds = time.perf_counter() - t_lev
+        stats.threads = tuner.chosen
+        tuner.end_level()
         info.levels.append(stats)
+    tuner.restore()
     info.seconds = time.perf_counter() - t_start
     return st, info
