@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from tvtools.frames.errors import UserError
+from tvtools.openmp import GOMP_SPIN, quiet_spin  # noqa: F401  (re-exported: part of tv-aeiflow's API)
 
 from . import morph as _morph
 from .params import Params, preset
@@ -68,28 +69,6 @@ def _same_shape(*arrays):
     shapes = {a.shape for a in arrays}
     if len(shapes) != 1:
         raise InputError(f"the images differ in size: {', '.join(f'{s[1]}x{s[0]}' for s in shapes)}")
-
-
-#: GNU OpenMP spin count before a thread waiting at a barrier sleeps (see :func:`quiet_spin`).
-GOMP_SPIN = "1000"
-
-
-def quiet_spin() -> bool:
-    """Make idle OpenMP threads sleep after a short spin instead of spinning
-    for long (sets ``GOMP_SPINCOUNT``, unless the user set it or
-    ``OMP_WAIT_POLICY``). Numba's default threading layer here is GNU
-    OpenMP, whose threads spin at every barrier before they sleep; the
-    solvers launch thousands of short parallel regions, and on a machine
-    whose cores are busy with other work a spinning thread holds the core
-    its descheduled partner needs, so that 2 threads were 3-6x slower than 1
-    (docs/AEIFLOW.md, "Threads"). It only takes effect before the process
-    first starts Numba's (or any other) OpenMP threads. Returns whether it set it."""
-    import os
-
-    if "GOMP_SPINCOUNT" in os.environ or "OMP_WAIT_POLICY" in os.environ:
-        return False
-    os.environ["GOMP_SPINCOUNT"] = GOMP_SPIN
-    return True
 
 
 def auto_threads() -> int:

@@ -83,6 +83,9 @@ def run(cmd: click.Command, prog: str, argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     _state.update(prog=prog, debug="--debug" in argv, quiet="--quiet" in argv or "-q" in argv)
     _guard_pipe(cmd)
+    from tvtools.openmp import quiet_spin
+
+    quiet_spin()  # before any parallel kernel starts OpenMP's threads (tvtools/openmp.py)
     if not _state["debug"]:  # library warnings (warnings.warn) as the command's own one-line warnings
         import warnings
 

@@ -17,7 +17,12 @@ No ``fastmath``: every result is IEEE arithmetic in the stated precision.
 from __future__ import annotations
 
 import numpy as np
-from numba import njit, prange
+
+from tvtools.openmp import quiet_spin
+
+quiet_spin()  # before numba starts its OpenMP threads (tvtools/openmp.py)
+
+from numba import njit, prange  # noqa: E402
 
 # -- exhaustive search -----------------------------------------------------------
 

@@ -34,8 +34,13 @@ independent inverse.
 from __future__ import annotations
 
 import numpy as np
-from numba import njit, prange
-from numba.extending import overload
+
+from tvtools.openmp import quiet_spin
+
+quiet_spin()  # before numba starts its OpenMP threads (tvtools/openmp.py)
+
+from numba import njit, prange  # noqa: E402
+from numba.extending import overload  # noqa: E402
 
 # -- the sliding DFT over one chunk --------------------------------------------
 

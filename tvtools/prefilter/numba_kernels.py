@@ -22,7 +22,12 @@ one rounding fewer), so the float32 error bound in ``docs/PREFILTER.md`` holds.
 from __future__ import annotations
 
 import numpy as np
-from numba import njit, prange
+
+from tvtools.openmp import quiet_spin
+
+quiet_spin()  # before numba starts its OpenMP threads (tvtools/openmp.py)
+
+from numba import njit, prange  # noqa: E402
 
 _CHUNK = 2048  # samples per accumulator chunk: 8 KiB of float32 that stays in L1 while every tap streams past
 

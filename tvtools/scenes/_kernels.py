@@ -23,7 +23,12 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import config, njit
+
+from tvtools.openmp import quiet_spin
+
+quiet_spin()  # before numba starts its OpenMP threads (tvtools/openmp.py)
+
+from numba import config, njit  # noqa: E402
 
 #: As :data:`tvtools.scenes.shapes.CUTOFF` and :attr:`tvtools.scenes.shapes.Polygon.TAIL`.
 CUTOFF = 6.0
