@@ -28,6 +28,13 @@ import numpy as np
 
 from .blobs import Blob
 
+#: coarse-to-fine search: coarse maxima scoring more than this below the best are not refined
+PEAK_DROP = 0.3
+#: the default reduction of the coarse-to-fine search (1: none)
+COARSE = 2
+#: coarse maxima refined at full resolution
+PEAKS = 3
+
 
 @dataclass
 class Rigid:
@@ -315,6 +322,46 @@ class Target:
         v, i, j = _peak(m)
         return v, x0 + (j - w + 1) + ox, y0 + (i - h + 1) + oy
 
+    def coarse_search(self, template, oy, ox, *, factor: int = 2, peaks: int = 3, plain=False, mask=None,
+                      window=None, cache=None, pad=None):
+        """:meth:`search` at 1/``factor`` resolution (crop, template and mask averaged over factor x factor
+        blocks): a list of up to ``peaks`` candidates (score, cx', cy') at full resolution, best first (distinct
+        coarse maxima, scoring within PEAK_DROP of the best), each within about ``factor`` px of a placement to
+        be refined by :meth:`local`; the scores are the coarse ones. None where the template or the crop is too
+        small to coarsen (fewer than 2 blocks a side, or an empty coarse mask): search at full resolution."""
+        f = int(factor)
+        h, w = template.shape
+        crop, y0, x0 = self._crop(h, w, window)
+        if crop.size == 0:
+            return [(-math.inf, math.nan, math.nan)]
+        hc, wc = -(-h // f), -(-w // f)
+        Hc, Wc = crop.shape[0] // f, crop.shape[1] // f
+        if min(hc, wc, Hc, Wc) < 2:
+            return None
+        tp = np.zeros((hc * f, wc * f), np.float64)
+        tp[:h, :w] = template
+        tc = tp.reshape(hc, f, wc, f).mean(axis=(1, 3))
+        mc = None
+        if self.masked and mask is not None:
+            mp = np.zeros((hc * f, wc * f), np.float64)
+            mp[:h, :w] = mask
+            mc = mp.reshape(hc, f, wc, f).mean(axis=(1, 3)) >= 0.5
+            if mc.sum() < 4:
+                return None
+        cc = crop[: Hc * f, : Wc * f].reshape(Hc, f, Wc, f).mean(axis=(1, 3), dtype=np.float64)
+        pc = None if pad is None else (-(-pad[0] // f), -(-pad[1] // f))
+        m = ncc_map(cc, tc, plain=plain, mask=mc, cache=cache, key=("coarse", f, y0, x0) + crop.shape, pad=pc)
+        out = []
+        for _ in range(max(int(peaks), 1)):
+            v, i, j = _peak(m)
+            if not math.isfinite(v) or v < -1.0 or (out and v < out[0][0] - PEAK_DROP):
+                break
+            # block (i - hc + 1, j - wc + 1) of the crop under the template's first block: full-resolution top-left
+            out.append((v, x0 + f * (j - wc + 1) + ox, y0 + f * (i - hc + 1) + oy))
+            ii, jj = int(round(i)), int(round(j))
+            m[max(ii - 2, 0) : ii + 3, max(jj - 2, 0) : jj + 3] = -2.0  # the next peak elsewhere
+        return out or [(-math.inf, math.nan, math.nan)]
+
     def local(self, template, oy, ox, cx, cy, radius: int, *, plain=False, mask=None):
         """Search only translations within ``radius`` px of centre (cx, cy): (score, cx', cy')."""
         h, w = template.shape
@@ -334,17 +381,27 @@ class Target:
 
 
 def track_blob(source: np.ndarray, blob: Blob, target: Target, angles, *, plain: bool = False,
-               refine_angle: bool = True, window=None) -> Rigid | None:
+               refine_angle: bool = True, window=None, coarse: int | None = None) -> Rigid | None:
     """The best rigid motion of ``blob`` into ``target`` over the rotation candidates ``angles``
     (radians), then a local refinement of the angle. None when the target has no moving pixels.
-    ``window`` (y0, y1, x0, x1): the region of the target searched (default: ``target.window``)."""
+    ``window`` (y0, y1, x0, x1): the region of the target searched (default: ``target.window``).
+    ``coarse`` > 1 (default ``COARSE``): coarse to fine for a silhouette target (``Target(moving_image)``), each
+    angle's translation searched at 1/coarse resolution (:meth:`Target.coarse_search`), then by the direct +-3 px
+    search at full resolution around its best ``PEAKS`` coarse maxima, whose full-resolution score compares the
+    angles; 1, or a masked target: every angle's search at full resolution."""
     if target.empty:
         return None
     best = None
 
+    coarse = COARSE if coarse is None else coarse
+    memo: dict = {}
+
     def tmpl(a):
-        t, oy, ox = rotated_template(source, blob, a)
-        return t, (rotated_mask(blob, a, t.shape) if target.masked else None), oy, ox
+        # each rendition once (the angle search revisits angles)
+        if a not in memo:
+            t, oy, ox = rotated_template(source, blob, a)
+            memo[a] = t, (rotated_mask(blob, a, t.shape) if target.masked else None), oy, ox
+        return memo[a]
 
     # every rotation's template fits in d x d: one transform size, so the crop's transforms are shared
     y0, y1, x0, x1 = blob.bbox
@@ -352,7 +409,30 @@ def track_blob(source: np.ndarray, blob: Blob, target: Target, angles, *, plain:
     cache: dict = {}
     for a in angles:
         t, m, oy, ox = tmpl(a)
-        v, cx, cy = target.search(t, oy, ox, plain=plain, mask=m, window=window, cache=cache, pad=(d, d))
+        found = None
+        if coarse > 1 and not target.masked:
+            # the silhouette search (Eq. 4 on the moving image) only: the masked NCC compares the blob's texture,
+            # which half resolution blurs away (bench/smear.py: -2.4 dB on translate with the median plate)
+            found = target.coarse_search(t, oy, ox, factor=coarse, peaks=PEAKS, plain=plain, mask=m, window=window,
+                                         cache=cache, pad=(d, d))
+            if found is not None:
+                # coarse to fine: the direct +-3 px search at full resolution around each coarse peak, re-centred
+                # (twice at most) while the best placement is on the search's rim; the best full-resolution score
+                cands, found = found, (-math.inf, math.nan, math.nan)
+                for _, cx, cy in cands:
+                    if not math.isfinite(cx):
+                        continue
+                    for _ in range(3):
+                        v, x, y = target.local(t, oy, ox, cx, cy, 3, plain=plain, mask=m)
+                        rim = max(abs(x - round(cx - ox) - ox), abs(y - round(cy - oy) - oy)) >= 2.5
+                        cx, cy = x, y
+                        if not rim:
+                            break
+                    if v > found[0]:
+                        found = (v, cx, cy)
+        if found is None:
+            found = target.search(t, oy, ox, plain=plain, mask=m, window=window, cache=cache, pad=(d, d))
+        v, cx, cy = found
         if best is None or v > best[0]:
             best = (v, a, cx, cy)
     v, a, cx, cy = best
