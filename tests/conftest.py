@@ -62,3 +62,23 @@ def tool(name: str) -> str:
 @pytest.fixture
 def tv():
     return tool
+
+
+@pytest.fixture
+def fifo_reader():
+    """``read(path) -> (thread, bytearray)``: a thread that opens the named pipe ``path`` for reading and
+    collects everything written into it (join the thread, then look at the bytes)."""
+    import threading
+
+    def read(path):
+        got = bytearray()
+
+        def consume():
+            with open(path, "rb") as f:
+                got.extend(f.read())
+
+        th = threading.Thread(target=consume, daemon=True)
+        th.start()
+        return th, got
+
+    return read

@@ -299,26 +299,18 @@ def test_read_into_caller_buffer(tmp_path):
         assert r.read() is None
 
 
-def test_single_image_to_a_named_pipe_is_written_in_place(tmp_path):
+def test_single_image_to_a_named_pipe_is_written_in_place(tmp_path, fifo_reader):
     """A FIFO (or /dev/null) as the image file: the PNG goes into it and it stays a FIFO."""
     import io
     import os
     import stat
-    import threading
 
     import imageio.v3 as iio
 
     frames = make_frames("uint8", "rgb", n=1)
     fifo = tmp_path / "still.png"
     os.mkfifo(fifo)
-    got = bytearray()
-
-    def consume():
-        with open(fifo, "rb") as f:
-            got.extend(f.read())
-
-    th = threading.Thread(target=consume, daemon=True)
-    th.start()
+    th, got = fifo_reader(fifo)
     write(fifo, header_for(frames, "rgb", fps=24.0), frames)
     th.join(30)
     assert stat.S_ISFIFO(os.stat(fifo).st_mode)

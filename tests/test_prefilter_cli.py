@@ -224,25 +224,17 @@ def test_outputs_reach_downstream_while_the_input_stalls(tv, tmp_path):
     np.testing.assert_array_equal(np.stack(got), np.floor(mean + 0.5).astype(np.uint8))
 
 
-def test_output_to_a_named_pipe_is_written_in_place(tv, tmp_path):
+def test_output_to_a_named_pipe_is_written_in_place(tv, tmp_path, fifo_reader):
     """-o FIFO (or /dev/null): the stream goes into it, and it stays what it was (files are written to a
     temporary name and renamed, which would replace a FIFO or device with a regular file)."""
     import stat
-    import threading
 
     frames = np.random.default_rng(6).integers(0, 256, (32, 4, 8)).astype(np.uint8)
     src = tmp_path / "in.tvf"
     write_stream(src, frames, 480.0)
     fifo = tmp_path / "out.tvf"
     os.mkfifo(fifo)
-    got = bytearray()
-
-    def consume():
-        with open(fifo, "rb") as f:
-            got.extend(f.read())
-
-    th = threading.Thread(target=consume, daemon=True)
-    th.start()
+    th, got = fifo_reader(fifo)
     r = run([tv("tv-prefilter"), "-i", str(src), "--rate", "60", "--kernel", "fullbox", "--linearize", "no",
              "-o", str(fifo)])
     th.join(timeout=60)

@@ -326,17 +326,7 @@ def test_read_into_caller_buffer(testsrc):
     assert np.array_equal(buf, ref[1])
 
 
-def _drain_fifo(path, got: bytearray) -> threading.Thread:
-    def consume():
-        with open(path, "rb") as f:
-            got.extend(f.read())
-
-    th = threading.Thread(target=consume, daemon=True)
-    th.start()
-    return th
-
-
-def test_writer_to_a_named_pipe_writes_in_place(tmp_path, ffmpeg_exe):
+def test_writer_to_a_named_pipe_writes_in_place(tmp_path, ffmpeg_exe, fifo_reader):
     """-o FIFO (or /dev/null): ffmpeg writes into it and it stays a FIFO (files go to a temporary name then
     a rename, which would have replaced it with a regular file)."""
     import stat
@@ -344,8 +334,7 @@ def test_writer_to_a_named_pipe_writes_in_place(tmp_path, ffmpeg_exe):
     frames = smooth_pattern(6, h=48, w=64)
     fifo = tmp_path / "o.mkv"
     os.mkfifo(fifo)
-    got = bytearray()
-    th = _drain_fifo(fifo, got)
+    th, got = fifo_reader(fifo)
     write(fifo, StreamHeader.for_array(frames[0], fps=25.0), frames)
     th.join(30)
     assert stat.S_ISFIFO(os.stat(fifo).st_mode) and not list(tmp_path.glob(".o.part*"))

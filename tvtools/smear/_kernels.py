@@ -10,20 +10,9 @@ import math
 
 import numpy as np
 
+from tvtools.openmp import quiet_spin
 
-def _quiet_spin() -> None:
-    """Idle OpenMP threads sleep after a short spin (tv-aeiflow's ``quiet_spin``: on busy cores spinning
-    threads slow the parallel kernels down severalfold). It must run before the first parallel kernel of
-    the process starts the threads, so here, before tv-smear's own kernels (the mode plate, Eq. 5), which
-    come before the TV-L1's."""
-    try:
-        from tvtools.aeiflow.api import quiet_spin
-    except ImportError:  # pragma: no cover - an older tv-aeiflow
-        return
-    quiet_spin()
-
-
-_quiet_spin()
+quiet_spin()  # before numba starts its OpenMP threads (tvtools/openmp.py)
 
 from numba import njit, prange  # noqa: E402
 
