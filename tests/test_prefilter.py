@@ -388,13 +388,17 @@ def test_asynchronous_worker_keeps_the_callers_thread_count_and_reads_ahead():
     assert sync.stats.ring_slots <= support + 8  # synchronous: O(kernel support) as before
     assert pa.stats.ring_slots >= support + 3 * 500 / 60  # + the frames of the periods in flight
     seen = []
-    compute = pa._compute
+    compute, compute_batch = pa._compute, pa._compute_batch
 
     def spy(*args):
         seen.append(numba.get_num_threads())
         return compute(*args)
 
-    pa._compute = spy
+    def spy_batch(group):
+        seen.extend([numba.get_num_threads()] * len(group))
+        return compute_batch(group)
+
+    pa._compute, pa._compute_batch = spy, spy_batch
     before = numba.get_num_threads()
     numba.set_num_threads(1)
     try:
@@ -610,6 +614,127 @@ def test_numba_gather_across_chunk_boundaries(ntaps, use_lut, static):
     cols = np.arange(H * W) % W
     tile = (rows // th) * ((W + tw - 1) // tw) + cols // tw
     np.testing.assert_array_equal(qn[~dyn[tile]], prev[~dyn[tile]])
+
+
+def _runs(rng, K, S, lo=3, hi=40):
+    """K consecutive outputs' tap runs over a ring of S slots, as a stream makes them: each run a contiguous
+    stretch of the time-ordered frames (ring rows in a scrambled order), later outputs starting later."""
+    rows = rng.permutation(S).astype(np.int64)
+    runs, start = [], 0
+    for _ in range(K):
+        n = int(rng.integers(lo, hi))
+        start = min(start + int(rng.integers(0, 10)), S - n)
+        runs.append(rows[start:start + n])
+    return runs
+
+
+@pytest.mark.parametrize("dtype", ["uint8", "uint16", "float32"])
+@pytest.mark.parametrize("K", [1, 2, 3, 4])
+@pytest.mark.parametrize("acc", [np.float32, np.float64])
+def test_numba_gather_batch_matches_the_reference_within_the_float32_bound(dtype, K, acc):
+    """K outputs in one pass (frames in groups of four, outputs in blocks of 1-4 accumulators, bands longer than
+    the accumulator chunk): each output within the documented bound of the float64 reference (float output),
+    equal to it except within that bound of a rounding tie (integer output), clipped counts agreeing."""
+    rng = np.random.default_rng(K * 7 + len(dtype))
+    W, H, S, th = nk._BCHUNK // 3 + 11, 13, 60, 8  # a band spans two chunks and a remainder
+    if dtype == "float32":
+        ring = (rng.random((S, H * W)) * 2 - 0.5).astype(np.float32)
+        top = 0.0
+    else:
+        top = 255 if dtype == "uint8" else 65535
+        ring = rng.integers(0, top + 1, (S, H * W)).astype(dtype)
+    runs = _runs(rng, K, S)
+    w64 = []
+    for r in runs:
+        w = rng.normal(0.05, 0.1, r.size)
+        w /= w.sum()
+        w[0] += 0.8  # negative lobes: integer output clips at both ends
+        w[-1] -= 0.8
+        w64.append(w)
+    bands = (H + th - 1) // th
+    scratch = np.empty((bands, 4, nk._BCHUNK), acc)
+    quantise = dtype != "float32"
+    out_dtype = dtype if quantise else "float32"
+    on, orf = np.empty((K, H * W), out_dtype), np.empty((K, H * W), out_dtype)
+    cn, cr = np.zeros(bands, np.int64), np.zeros(bands, np.int64)
+    wk = [w.astype(acc) for w in w64]
+    nk.gather_batch(ring, runs, wk, on, scratch, W, th, cn, quantise, float(top))
+    ref.gather_batch(ring, runs, [w.astype(np.float64) for w in wk], orf, None, W, th, cr, quantise, float(top))
+    u = 2.0 ** -24 if acc is np.float32 else 2.0 ** -53
+    differ_total = 0
+    for j, (r, w) in enumerate(zip(runs, wk, strict=True)):
+        x = ring[r].astype(np.float64)
+        exact = np.tensordot(w.astype(np.float64), x, axes=1)
+        g = (math.ceil(r.size / 4) + 4) * u
+        bound = g / (1 - g) * np.tensordot(np.abs(w.astype(np.float64)), np.abs(x), axes=1) + np.abs(exact) * u
+        if not quantise:
+            assert np.all(np.abs(on[j].astype(np.float64) - exact) <= bound + 2.0 ** -24 * np.abs(exact) + 1e-30)
+        else:
+            differ = on[j] != orf[j]
+            differ_total += int(differ.sum())
+            assert np.abs(on[j].astype(int) - orf[j].astype(int)).max() <= 1
+            tie = np.abs(exact - (np.floor(exact) + 0.5))
+            assert np.all(tie[differ] <= bound[differ] + 1e-9)
+    if quantise:
+        assert cr.sum() > 0 and abs(int(cn.sum()) - int(cr.sum())) <= differ_total
+
+
+def test_batch_plan_holds_every_outputs_weights_once():
+    """The plan's groups of four frames give back each output's weights on its own rows and zero elsewhere, and
+    each group's output range covers exactly the outputs its frames belong to."""
+    rng = np.random.default_rng(2)
+    for K in (1, 2, 3, 4):
+        for _ in range(20):
+            runs = _runs(rng, K, 70, lo=1, hi=35)
+            w = [rng.random(r.size) + 0.1 for r in runs]
+            gslots, gw, glo, ghi = nk.batch_plan(runs, w, np.float64)
+            dense = np.zeros((70, K))
+            for j, (r, wj) in enumerate(zip(runs, w, strict=True)):
+                dense[r, j] = wj
+            got = np.zeros((70, K))
+            for g in range(gslots.shape[0]):
+                for f in range(4):
+                    got[gslots[g, f], :] += gw[g, f, :K]
+                nz = np.nonzero(gw[g, :, :K].any(axis=0))[0]
+                assert (glo[g], ghi[g]) == (nz[0], nz[-1])
+                assert not gw[g, :, K:].any()
+            np.testing.assert_array_equal(got, dense)
+            union = {int(x) for r in runs for x in r}
+            assert set(gslots.ravel().tolist()) == union and gslots.shape[0] == (len(union) + 3) // 4
+
+
+def test_asynchronous_batches_only_when_outputs_queue_up():
+    """A reader far ahead of the worker gets outputs computed several at a time (and the same frames as one at
+    a time, up to rounding ties); a live source slower than the worker gets each output alone; a stream whose
+    larger ring would pass 512 MiB does not batch; a LUT stream does not batch."""
+    header = StreamHeader(width=1024, height=64, dtype="uint8", fps=500.0)
+    rng = np.random.default_rng(4)
+    frames = rng.integers(0, 256, (16, 64, 1024)).astype(np.uint8)
+    metas = [FrameMeta.regular(i, 500.0) for i in range(200)]
+    pa = Prefilter(header, 60.0, "mitchell", asynchronous=True)
+    assert pa.batch == 4
+    got = []
+    for i in range(200):
+        got.extend(f.data.copy() for f in pa.push(frames[i % 16], metas[i]))
+    got.extend(f.data.copy() for f in pa.finish())
+    want = Prefilter(header, 60.0, "mitchell").run((frames[i % 16], metas[i]) for i in range(200))
+    assert len(got) == len(want) > 15 and pa.stats.batched >= len(got) // 2
+    for a, b in zip(got, want, strict=True):
+        assert np.abs(a.astype(int) - b.data.astype(int)).max() <= 1 and np.count_nonzero(a != b.data) < 20
+    import time as _time
+
+    small = StreamHeader(width=16, height=8, dtype="uint8", fps=500.0)
+    live = Prefilter(small, 60.0, "mitchell", asynchronous=True)
+    n = 0
+    for i in range(80):
+        _time.sleep(0.002)  # a 500 Hz camera: the worker needs microseconds per output
+        n += len(live.push(frames[0][:8, :16], metas[i]))
+    n += len(live.finish())
+    assert n > 5 and live.stats.batched <= 2
+    big = StreamHeader(width=4096, height=4096, dtype="uint16", fps=500.0)  # 32 MiB frames: np.empty, untouched
+    assert Prefilter(big, 60.0, "mitchell", asynchronous=True).batch == 1
+    srgb = StreamHeader(width=16, height=8, dtype="uint8", fps=500.0, metadata={"transfer": "srgb"})
+    assert Prefilter(srgb, 60.0, "mitchell", asynchronous=True).batch == 1
 
 
 def test_numba_static_detection_and_demosaic_match_references():

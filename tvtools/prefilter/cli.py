@@ -68,6 +68,7 @@ class Options:
     engine: str
     threads: int | None
     quiet: bool
+    batch: int = 4
 
 
 def parse_rate(text: str) -> float:
@@ -148,7 +149,7 @@ def run_prefilter(o: Options) -> None:
         pf = Prefilter(h, o.rate, o.kernel, display=o.display, phase=o.phase, origin=o.origin, dtype=o.dtype,
                        accumulate=o.accumulate, drop_taps=o.drop_taps, static_tol=o.static_tol, edges=o.edges,
                        linearize=o.linearize, black_frame=black, demosaic=o.demosaic, engine=o.engine,
-                       asynchronous=True)
+                       asynchronous=True, batch=o.batch)
         for msg in pf.warnings:
             warn(msg)
         if pf.curve is not None:
@@ -199,7 +200,8 @@ def run_prefilter(o: Options) -> None:
         if pf.static:
             extra = f", {100 * s.static_fraction:.1f}% of tiles static (tol {pf.static_tol:g})"
         log(f"{s.inputs} frames in, {s.outputs} out ({pf.kernel.spec()}, up to {s.taps_max} taps, "
-            f"{s.held_max} frames held){extra}; {elapsed:.3f} s, {rate:.0f} input frames/s"
+            f"{s.held_max} frames held){extra}{f', {s.batched} computed in batches' if s.batched else ''}; "
+            f"{elapsed:.3f} s, {rate:.0f} input frames/s"
             + (f", {1e3 * cpu / (s.inputs - 1):.3f} ms CPU per input frame" if s.inputs > 1 else "")
             + (f" (reading thread {1e3 * main_cpu / (s.inputs - 1):.3f}, worker {1e3 * worker_cpu / (s.inputs - 1):.3f})"
                if s.inputs > 1 and worker_cpu > 0 else ""))
@@ -249,12 +251,15 @@ def run_prefilter(o: Options) -> None:
               help="Numba kernels, or the slow float64 numpy reference.")
 @click.option("--threads", type=int, default=None,
               help="Numba threads (default: all cores but one, which reads the input).")
+@click.option("--batch", type=click.IntRange(1, 4), default=4, show_default=True,
+              help="When outputs queue up (input faster than they are computed one by one), compute up to N "
+                   "together, each input frame read once for all of them; 1: always one at a time.")
 @click.option("--print-kernel", is_flag=True, help="Print the kernel as text (u in output periods, m(u)) and exit.")
 @click.option("--list-kernels", is_flag=True, help="List the kernels and displays and exit.")
 @common_options
 def cli(input_, output, format_, input_format, rate, kernel, display, phase, origin, dtype, accumulate, drop_taps,
-        static_tol, edges, linearize, demosaic, black_frame, engine, threads, print_kernel, list_kernels, quiet,
-        debug):
+        static_tol, edges, linearize, demosaic, black_frame, engine, threads, batch, print_kernel, list_kernels,
+        quiet, debug):
     """Temporal pre-filtering: resample a high-speed stream to RATE with an
     overlapping kernel of any shape, each input frame weighted by the kernel
     integrated over its exposure window."""
@@ -289,7 +294,7 @@ def cli(input_, output, format_, input_format, rate, kernel, display, phase, ori
     o = Options(input=input_, output=output, format=format_, input_format=input_format, rate=0.0, kernel=kernel,
                 display=display, phase=phase, origin=_origin(origin), dtype=dtype, accumulate=accumulate,
                 drop_taps=drop_taps, static_tol=st, edges=edges, linearize=linearize, demosaic=demosaic,
-                black_frame=black_frame, engine=engine, threads=threads, quiet=quiet)
+                black_frame=black_frame, engine=engine, threads=threads, quiet=quiet, batch=batch)
     if print_kernel:
         return show_kernel(o)
     if rate is None:

@@ -362,3 +362,138 @@ def demosaic(raw, colour, out):
                             num += kv * raw[rr, cc]
                             den += kv
                 out[r, c, ch] = num / den
+
+
+# -- several outputs at once ------------------------------------------------------------------------------------
+# A 500 -> 60 Hz Mitchell output reads 33 input frames and each input frame is read again by the next three
+# outputs, each read converting its samples to float once more. Computing K consecutive outputs in one pass reads
+# every frame of their union once per chunk, converts it once, and multiplies it into each output it belongs to:
+# frames go in groups of four (their samples held in registers), outputs in blocks of four accumulators (in L1),
+# so one conversion feeds up to four FMAs and one accumulator update takes four frames.
+
+_BCHUNK = 4096  # samples per chunk: K <= 4 accumulators of 16 KiB (L2) while each frame group streams past
+
+
+@njit(cache=True, nogil=True, fastmath={"contract"})
+def _block4(a0, a1, a2, a3, w, q, n, c0, c1, c2, c3):
+    """c{j}[0:n] += sum_f w[f, q + j] * a_f[0:n] for four frames f and the four outputs q..q+3."""
+    w00, w01, w02, w03 = w[0, q], w[0, q + 1], w[0, q + 2], w[0, q + 3]
+    w10, w11, w12, w13 = w[1, q], w[1, q + 1], w[1, q + 2], w[1, q + 3]
+    w20, w21, w22, w23 = w[2, q], w[2, q + 1], w[2, q + 2], w[2, q + 3]
+    w30, w31, w32, w33 = w[3, q], w[3, q + 1], w[3, q + 2], w[3, q + 3]
+    t = c0.dtype.type
+    for i in range(n):
+        x0, x1, x2, x3 = t(a0[i]), t(a1[i]), t(a2[i]), t(a3[i])
+        c0[i] += (w00 * x0 + w10 * x1) + (w20 * x2 + w30 * x3)
+        c1[i] += (w01 * x0 + w11 * x1) + (w21 * x2 + w31 * x3)
+        c2[i] += (w02 * x0 + w12 * x1) + (w22 * x2 + w32 * x3)
+        c3[i] += (w03 * x0 + w13 * x1) + (w23 * x2 + w33 * x3)
+
+
+@njit(cache=True, nogil=True, fastmath={"contract"})
+def _block2(a0, a1, a2, a3, w, q, n, c0, c1):
+    """:func:`_block4` for the two outputs q, q+1."""
+    w00, w01 = w[0, q], w[0, q + 1]
+    w10, w11 = w[1, q], w[1, q + 1]
+    w20, w21 = w[2, q], w[2, q + 1]
+    w30, w31 = w[3, q], w[3, q + 1]
+    t = c0.dtype.type
+    for i in range(n):
+        x0, x1, x2, x3 = t(a0[i]), t(a1[i]), t(a2[i]), t(a3[i])
+        c0[i] += (w00 * x0 + w10 * x1) + (w20 * x2 + w30 * x3)
+        c1[i] += (w01 * x0 + w11 * x1) + (w21 * x2 + w31 * x3)
+
+
+@njit(cache=True, nogil=True, fastmath={"contract"})
+def _block1(a0, a1, a2, a3, w, q, n, c0):
+    """:func:`_block4` for the one output q."""
+    w00, w10, w20, w30 = w[0, q], w[1, q], w[2, q], w[3, q]
+    t = c0.dtype.type
+    for i in range(n):
+        c0[i] += (w00 * t(a0[i]) + w10 * t(a1[i])) + (w20 * t(a2[i]) + w30 * t(a3[i]))
+
+
+@njit(cache=True, nogil=True, parallel=True)
+def _gather_batch(ring, gslots, gw, glo, ghi, outs, scratch, wc, th, clipped, quantise, top):
+    """:func:`gather_batch` on its plan (full-width bands of ``th`` rows, in parallel)."""
+    K = outs.shape[0]
+    N = outs.shape[1]
+    H = N // wc
+    G = gslots.shape[0]
+    for t in prange((H + th - 1) // th):
+        r0 = t * th
+        seglen = (min(H, r0 + th) - r0) * wc
+        acc = scratch[t]  # this band's own accumulators
+        n_clip = 0
+        for cs in range(0, seglen, _BCHUNK):
+            m = min(_BCHUNK, seglen - cs)
+            off = r0 * wc + cs
+            for j in range(K):
+                a = acc[j]
+                for i in range(m):
+                    a[i] = 0.0
+            for g in range(G):
+                a0 = ring[gslots[g, 0], off:off + m]
+                a1 = ring[gslots[g, 1], off:off + m]
+                a2 = ring[gslots[g, 2], off:off + m]
+                a3 = ring[gslots[g, 3], off:off + m]
+                w = gw[g]
+                q = glo[g]
+                left = ghi[g] - q + 1
+                while left >= 4:
+                    _block4(a0, a1, a2, a3, w, q, m, acc[q, :m], acc[q + 1, :m], acc[q + 2, :m], acc[q + 3, :m])
+                    q += 4
+                    left -= 4
+                if left >= 2:
+                    _block2(a0, a1, a2, a3, w, q, m, acc[q, :m], acc[q + 1, :m])
+                    q += 2
+                    left -= 2
+                if left == 1:
+                    _block1(a0, a1, a2, a3, w, q, m, acc[q, :m])
+            for j in range(K):
+                n_clip += _store(acc[j, :m], outs[j, off:off + m], m, quantise, top)
+        clipped[t] = n_clip
+
+
+def batch_plan(slots: list[np.ndarray], w: list[np.ndarray], dtype) -> tuple[np.ndarray, ...]:
+    """The union of K outputs' taps as groups of four frames: ``gslots`` (G, 4) ring rows (in time order, the
+    last group padded with zero-weight repeats), ``gw`` (G, 4, K + 3) each frame's weight in each output (three
+    columns of zero padding so a block of four may start at any output), ``glo``/``ghi`` (G,) the first and last
+    output a group's frames belong to. Each output's taps are a time-ordered run, and K consecutive outputs'
+    runs overlap in order, so first appearance is time order."""
+    K = len(slots)
+    col: dict[int, int] = {}
+    order: list[int] = []
+    for s in slots:
+        for x in s.tolist():
+            if x not in col:
+                col[x] = len(order)
+                order.append(x)
+    F = len(order)
+    G = (F + 3) // 4
+    W = np.zeros((4 * G, K + 3), dtype)
+    for j, (s, wj) in enumerate(zip(slots, w, strict=True)):
+        W[[col[x] for x in s.tolist()], j] = wj
+    gslots = np.array(order + [order[0]] * (4 * G - F), np.int64).reshape(G, 4)
+    gw = W.reshape(G, 4, K + 3)
+    touched = gw.any(axis=1)  # (G, K + 3)
+    glo = touched.argmax(axis=1).astype(np.int64)
+    ghi = (K + 2 - touched[:, ::-1].argmax(axis=1)).astype(np.int64)
+    return gslots, np.ascontiguousarray(gw), glo, ghi
+
+
+def gather_batch(ring, slots, w, outs, scratch, wc, th, clipped, quantise, top):
+    """K <= 4 output frames in one pass: ``outs[j] = sum_k w[j][k] * ring[slots[j][k]]`` per sample.
+
+    ring (S, N) input samples; slots / w: per output, its taps' ring rows (int64, time order) and normalised
+    weights (float32 or float64: the accumulator type); outs (K, N) the outputs (uint8/uint16/float32);
+    scratch (bands, >= K, _BCHUNK) accumulators of w's type; wc samples per row; th rows per band (the bands run
+    in parallel); clipped (bands,) int64 receives each band's count of clipped samples over all K outputs;
+    quantise: round half up and clip to [0, top]. No LUT and no static tiles (those streams go through
+    :func:`gather`). Each output's float32 error bound is :func:`gather`'s (docs/PREFILTER.md): a term passes two
+    additions inside its group of four and one accumulator addition per later group, and an output's n taps
+    span at most ceil(n/4) + 1 groups. Reference: :func:`tvtools.prefilter.reference.gather_batch`.
+    """
+    dtype = scratch.dtype
+    gslots, gw, glo, ghi = batch_plan(slots, [np.asarray(x, dtype) for x in w], dtype)
+    _gather_batch(ring, gslots, gw, glo, ghi, outs, scratch, wc, th, clipped, quantise, dtype.type(top))

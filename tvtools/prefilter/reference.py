@@ -63,3 +63,13 @@ def demosaic(raw, colour, out):
     names = "RGB"
     pattern = "".join(names[colour[i // 2, i % 2]] for i in range(4))
     out[...] = demosaic_bilinear(raw, pattern)
+
+
+def gather_batch(ring, slots, w, outs, scratch, wc, th, clipped, quantise, top):
+    """numpy twin of :func:`numba_kernels.gather_batch`: each output on its own, in float64."""
+    clipped[...] = 0
+    for j, (s, wj) in enumerate(zip(slots, w, strict=True)):
+        tot = np.zeros(outs.shape[1], np.float64)
+        for k, x in enumerate(s):
+            tot += float(wj[k]) * ring[x].astype(np.float64)
+        clipped[0] += store(tot, outs[j], quantise, top)

@@ -43,7 +43,8 @@ ACCUMULATE = ("float32", "float64")
 LINEARIZE = ("auto", "yes", "no")
 ENGINES = ("numba", "numpy")
 _BAYER_COLOUR = {"R": 0, "G": 1, "B": 2}
-_MAX_JOBS = 2  # asynchronous: outputs in flight before push waits for the oldest
+_MAX_JOBS = 2  # asynchronous, one output at a time: outputs in flight before push waits for the oldest
+_BATCH_RING_BYTES = 512 << 20  # batching outputs makes the ring hold more frames: not beyond this
 
 
 @dataclass
@@ -58,6 +59,19 @@ class _Entry:
     t_sample: float = 0.0
     zero: bool = False
     left: float | None = None  # an instantaneous sample's left edge (None: unknown yet)
+
+
+@dataclass(eq=False)
+class _Job:
+    """One output handed to the worker: its metadata and tap list; then its samples (or the sink's error)."""
+
+    meta: FrameMeta
+    slots: np.ndarray
+    wts: np.ndarray
+    dyn: np.ndarray
+    taken: bool = False  # the worker has taken it (possibly into an earlier output's batch)
+    data: np.ndarray | None = None
+    error: BaseException | None = None
 
 
 @dataclass
@@ -78,6 +92,7 @@ class Stats:
     tiles_total: int = 0
     ring_slots: int = 0
     worker_cpu: float = 0.0  # CPU seconds of the worker thread (asynchronous: kernels, and the sink)
+    batched: int = 0  # outputs computed together with others (asynchronous mode with ``batch`` > 1)
     extra: dict[str, Any] = field(default_factory=dict)
 
     @property
@@ -166,6 +181,16 @@ class Prefilter:
         during the call (every output is computed into the same buffer, which
         saves allocating and faulting in a frame per output): a sink that
         keeps frames copies them.
+    batch : int
+        Asynchronous mode: when outputs queue up for the worker (the input
+        comes faster than one output at a time is computed), compute up to
+        this many of them in one pass (:func:`numba_kernels.gather_batch`:
+        each input frame is read and converted once for all the queued
+        outputs it belongs to, instead of once per output). Outputs never
+        wait for a batch to fill: a live camera slower than the worker gets
+        each output alone, as soon as its taps are in. 1: one at a time. Not
+        used when integer input is blended in linear light (a LUT) or with static tiles, and
+        lowered when the larger ring it needs would pass 512 MiB.
     """
 
     def __init__(self, header: StreamHeader, rate: float, kernel: str | Kernel = "mitchell", *,
@@ -174,13 +199,15 @@ class Prefilter:
                  static_tol: float | str | None = None, edges: str = "drop", linearize: str = "auto",
                  black_frame: np.ndarray | None = None, demosaic: bool = False, engine: str = "numba",
                  tile: tuple[int, int] = (16, 256), band_rows: int = 64, min_coverage: float = 0.05,
-                 asynchronous: bool = False, sink=None):
+                 asynchronous: bool = False, sink=None, batch: int = 4):
         if not (isinstance(rate, (int, float)) and math.isfinite(rate) and rate > 0):
             raise UserError(f"the output rate must be a positive number of frames/s, got {rate!r}")
         for name, v, allowed in (("edges", edges, EDGES), ("accumulate", accumulate, ACCUMULATE),
                                  ("linearize", linearize, LINEARIZE), ("engine", engine, ENGINES)):
             if v not in allowed:
                 raise UserError(f"{name} must be one of {', '.join(allowed)}, got {v!r}")
+        if not (isinstance(batch, int) and 1 <= batch <= 4):
+            raise UserError(f"batch must be an integer from 1 to 4, got {batch!r}")
         if not (0 <= drop_taps < 1):
             raise UserError(f"drop_taps must be in [0, 1), got {drop_taps!r}")
         self.in_header = header
@@ -286,6 +313,19 @@ class Prefilter:
 
             self._executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix="tv-prefilter")
         self._jobs: deque = deque()
+        self._waiting: deque[_Job] = deque()  # submitted, not yet taken by the worker (worker pops, caller appends)
+        self.batch = 1
+        self._max_jobs = _MAX_JOBS
+        if self._executor is not None and self.lut.shape[0] == 0:
+            self.batch = batch
+            frame_bytes = self.N * np.dtype(header.np_dtype).itemsize
+            while self.batch > 1 and self._slots_for(2 * self.batch) * frame_bytes > _BATCH_RING_BYTES:
+                self.batch -= 1
+            if self.batch > 1:
+                self._max_jobs = 2 * self.batch  # a batch being computed while the reader queues the next
+        self._batch_buf: np.ndarray | None = None
+        self._scratch: np.ndarray | None = None
+        self._clipped_b = np.zeros((header.height + self.th - 1) // self.th, np.int64)
         self._job_seq = 0
         self._done_seq = 0
         self._deferred: list[tuple[int, int]] = []
@@ -298,13 +338,17 @@ class Prefilter:
 
     # -- set-up -----------------------------------------------------------
     def _initial_slots(self) -> int:
+        return self._slots_for(self._max_jobs if self._executor is not None else 0)
+
+    def _slots_for(self, jobs: int) -> int:
+        """Ring slots for the kernel's support and, asynchronous, ``jobs`` outputs in flight."""
         fps = self.in_header.fps
         n = int(math.ceil((self.hi - self.lo) * self.T * fps)) + 6 if fps else 16
-        if self._executor is not None and fps:
+        if jobs and fps:
             # asynchronous: the slots of frames evicted while outputs are in flight stay taken until those
             # outputs are done, so the reader needs room for the frames of every output period in flight
-            # (up to _MAX_JOBS) to keep reading while the worker computes, instead of waiting for it
-            n += (_MAX_JOBS + 1) * int(math.ceil(fps * self.T)) + 2
+            # (up to _max_jobs) to keep reading while the worker computes, instead of waiting for it
+            n += (jobs + 1) * int(math.ceil(fps * self.T)) + 2
         return n
 
     def _grow(self, n: int) -> None:
@@ -371,6 +415,11 @@ class Prefilter:
                   np.empty(self.wc, self.acc_dtype), self.wc, self.th, self.tw, np.ones(tiles, np.bool_),
                   np.zeros(self.wc if self.static else 1, self.base_dtype), np.zeros(tiles, np.int64), self.lut,
                   self.quantise, float(self.top))
+        if self.batch > 1:
+            one = [np.zeros(1, np.int64)] * 2
+            nk.gather_batch(row, one, [np.ones(1, self.acc_dtype)] * 2, np.empty((2, self.wc), self.base_dtype),
+                            np.empty((1, 2, nk._BCHUNK), self.acc_dtype), self.wc, self.th, np.zeros(1, np.int64),
+                            self.quantise, float(self.top))
 
     def input_buffer(self) -> np.ndarray:
         """An array (the header's frame shape and type) to read the next
@@ -627,8 +676,10 @@ class Prefilter:
         if self._executor is None:
             return Frame(self._compute(*args), meta)
         self._job_seq += 1
-        self._jobs.append((self._job_seq, self._executor.submit(self._job, self._threads(), meta, *args), meta))
-        if len(self._jobs) > _MAX_JOBS:
+        job = _Job(meta, *args)
+        self._waiting.append(job)  # before submitting: the worker may take it into the batch it is forming
+        self._jobs.append((self._job_seq, self._executor.submit(self._job, self._threads(), job), meta))
+        if len(self._jobs) > self._max_jobs:
             self._collect(block_one=True)
         return None
 
@@ -655,34 +706,71 @@ class Prefilter:
 
         return numba.get_num_threads()
 
-    def _job(self, threads: int, meta: FrameMeta, *args) -> np.ndarray | None:
-        """The worker's half of an output: compute it, then hand it to the sink (returning None) or back."""
+    def _job(self, threads: int, job: _Job) -> np.ndarray | None:
+        """The worker's half of an output: compute it (with the outputs queued behind it, up to ``batch``,
+        unless an earlier batch took it already), then hand it to the sink (returning None) or back.
+        The executor has one thread and runs jobs in order, so ``job`` is the oldest one waiting."""
         c0 = time.thread_time()
         try:
-            data = self._compute_async(threads, *args)
-            sink = self.sink
-            if sink is None:
-                return data
-            if not self._sink_failed:
-                try:
-                    sink(Frame(data, meta))
-                except BaseException:
-                    self._sink_failed = True  # no later output after one that did not get through
-                    raise
-            return None
+            if not job.taken:
+                group = []
+                while self._waiting and len(group) < self.batch:
+                    j = self._waiting.popleft()
+                    j.taken = True
+                    group.append(j)
+                self._compute_async(threads, group)
+            if job.error is not None:
+                raise job.error
+            data, job.data = job.data, None
+            return data
         finally:
             self.stats.worker_cpu += time.thread_time() - c0
 
-    def _compute_async(self, threads: int, *args) -> np.ndarray:
-        """:meth:`_compute` in the worker thread, with the caller's Numba thread count: Numba's count is
-        per thread, and a worker left at the default would run the kernels on every core, beside the
-        reading thread they were meant to leave a core to."""
+    def _compute_async(self, threads: int, group: list[_Job]) -> None:
+        """Compute ``group``'s outputs in the worker thread, with the caller's Numba thread count (Numba's
+        count is per thread, and a worker left at the default would run the kernels on every core, beside
+        the reading thread they were meant to leave a core to), and pass them to the sink in order."""
         if threads:
             import numba
 
             if numba.get_num_threads() != threads:
                 numba.set_num_threads(threads)
-        return self._compute(*args)
+        if len(group) == 1:
+            datas = [self._compute(group[0].slots, group[0].wts, group[0].dyn)]
+        else:
+            datas = self._compute_batch(group)
+            self.stats.batched += len(group)
+        sink = self.sink
+        for job, data in zip(group, datas, strict=True):
+            if sink is None:
+                job.data = data
+            elif not self._sink_failed:
+                try:
+                    sink(Frame(data, job.meta))
+                except BaseException as e:
+                    self._sink_failed = True  # no later output after one that did not get through
+                    job.error = e
+
+    def _compute_batch(self, group: list[_Job]) -> list[np.ndarray]:
+        """Several outputs' samples in one pass over their input frames (worker thread)."""
+        nk = self._nk
+        K = len(group)
+        if self._scratch is None:
+            self._scratch = np.empty((self._clipped_b.size, self.batch, nk._BCHUNK if self.engine == "numba" else 1),
+                                     self.acc_dtype)
+        if self.sink is not None and not self.post:
+            # the sink is done with each output when it returns, and the next batch starts after the last call
+            if self._batch_buf is None:
+                self._batch_buf = np.empty((self.batch, self.N), self.base_dtype)
+            outs = self._batch_buf[:K]
+        else:
+            outs = np.empty((K, self.N), self.base_dtype)
+        nk.gather_batch(self._ring_flat, [j.slots for j in group], [j.wts for j in group], outs, self._scratch,
+                        self.wc, self.th, self._clipped_b, self.quantise, float(self.top))
+        self.stats.clipped += int(self._clipped_b.sum())
+        if not self.post:
+            return [o.reshape(self.shape) for o in outs]
+        return [self._postprocess(o.reshape(self.shape)) for o in outs]
 
     def _compute(self, slots: np.ndarray, wts: np.ndarray, dyn: np.ndarray) -> np.ndarray:
         """One output frame's samples (runs in the worker thread when asynchronous)."""
