@@ -25,7 +25,11 @@ the last columns; the load average printed before and after):
 * kernel through the Python API, no pipe: ``Prefilter.push`` with frames
   copied in, and with each frame already in the ring slot (what the CLI's
   ``read(out=input_buffer())`` achieves), on one Numba thread and on two,
-  each in a fresh process (Numba fixes its vector width when it loads).
+  each in a fresh process (Numba fixes its vector width when it loads);
+  synchronous (each output computed in ``push``, one at a time), and
+  asynchronous as the CLI runs it (a worker thread, outputs to a sink) with
+  ``batch=4`` (queued outputs computed together: the default) and ``batch=1``.
+  tv-prefilter end to end also with ``--batch 1``.
 * with 512-bit vectors (``tvtools.prefilter.vectors``, what tv-prefilter
   does by default on AVX-512 hosts) and, in the same run, without them
   (``TVTOOLS_WIDE_VECTORS=0``: the 256-bit build LLVM picks by default).
@@ -194,7 +198,10 @@ def bench_api(n, w, h, zero_copy: bool, kernel="mitchell", threads: int = 1, **o
 
     frames = make_frames(w, h)
     hd = StreamHeader(width=w, height=h, dtype="uint8", fps=FPS)
+    if opts.get("asynchronous"):
+        opts.setdefault("sink", lambda f: None)  # as the CLI: each output handed over as soon as it is computed
     pf = Prefilter(hd, RATE, kernel, **opts)
+    pf.warm_up()  # as the CLI: the stream's kernels loaded before the first frame
     metas = [FrameMeta.regular(i, FPS) for i in range(n + 100)]
     numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
     for i in range(100):  # warm-up: Numba kernels loaded, ring filled
@@ -214,9 +221,13 @@ def bench_api(n, w, h, zero_copy: bool, kernel="mitchell", threads: int = 1, **o
     return n / dt, 1e3 * dc / n
 
 
-def bench_api_child(n, w, h, zero_copy: bool, threads: int = 1, wide: bool = True) -> tuple[float, float]:
-    """:func:`bench_api` in a fresh process (Numba's vector width is fixed when it first loads)."""
+def bench_api_child(n, w, h, zero_copy: bool, threads: int = 1, wide: bool = True,
+                    batch: int | None = None) -> tuple[float, float]:
+    """:func:`bench_api` in a fresh process (Numba's vector width is fixed when it first loads); ``batch``:
+    asynchronous, as the CLI runs it (a worker thread, outputs to a sink), with that ``batch``."""
     cmd = [sys.executable, ME, "--role", "api", "--frames", str(n), "--size", f"{w}x{h}", "--threads", str(threads)]
+    if batch is not None:
+        cmd += ["--async-batch", str(batch)]
     r = subprocess.run(cmd + (["--zero-copy"] if zero_copy else []), capture_output=True, text=True,
                        env=_env(wide), check=True)
     fps, cpu, on = r.stdout.split()
@@ -323,6 +334,7 @@ def main() -> None:
     ap.add_argument("--role", choices=["write", "read", "api"])
     ap.add_argument("--threads", type=int, default=1, help=argparse.SUPPRESS)
     ap.add_argument("--zero-copy", action="store_true", help=argparse.SUPPRESS)
+    ap.add_argument("--async-batch", type=int, default=None, help=argparse.SUPPRESS)
     ap.add_argument("--fmt", default="tvf")
     ap.add_argument("--size", default="1024x1000")
     ap.add_argument("--frames", type=int, default=1500, help="input frames per end-to-end run (1 MPixel)")
@@ -339,7 +351,8 @@ def main() -> None:
 
     on = wide_vectors()  # as tv-prefilter does: before numba loads (TVTOOLS_WIDE_VECTORS=0: 256-bit)
     if a.role == "api":
-        fps, cpu = bench_api(a.frames, w, h, a.zero_copy, threads=a.threads)
+        opts = {} if a.async_batch is None else {"asynchronous": True, "batch": a.async_batch}
+        fps, cpu = bench_api(a.frames, w, h, a.zero_copy, threads=a.threads, **opts)
         return print(f"{fps:.1f} {cpu:.4f} {'wide' if on else 'narrow'}")
 
     check(a.plot)
@@ -359,6 +372,7 @@ def main() -> None:
         pipe, pipe_cpu = bench_raw_pipe(n_e2e, W, H)
         steady, steady_cpu, wall, wall_cpu = bench_prefilter_pipe(n_e2e, W, H)
         steady2, steady2_cpu, _, _ = bench_prefilter_pipe(n_e2e, W, H, ("--threads", "2"))
+        steady_b1, steady_b1_cpu, _, _ = bench_prefilter_pipe(n_e2e, W, H, ("--batch", "1"))
         steady_n, steady_n_cpu, _, _ = bench_prefilter_pipe(n_e2e, W, H, wide=False)
         ffr, fouts = bench_ffmpeg(nf if W > 300 else 4 * nf, W, H)
         api_copy, api_copy_cpu = bench_api_child(n_e2e, W, H, zero_copy=False)
@@ -366,18 +380,25 @@ def main() -> None:
         api_zero2, api_zero2_cpu = bench_api_child(n_e2e, W, H, zero_copy=True, threads=2)
         api_zero_n, api_zero_n_cpu = bench_api_child(n_e2e, W, H, zero_copy=True, wide=False)
         api_zero2_n, api_zero2_n_cpu = bench_api_child(n_e2e, W, H, zero_copy=True, threads=2, wide=False)
+        api_b4, api_b4_cpu = bench_api_child(n_e2e, W, H, zero_copy=True, batch=4)
+        api_b1, api_b1_cpu = bench_api_child(n_e2e, W, H, zero_copy=True, batch=1)
+        api_b4t2, api_b4t2_cpu = bench_api_child(n_e2e, W, H, zero_copy=True, threads=2, batch=4)
         STAGE_REF[size] = (pipe_cpu, api_zero_cpu)
         rows = [("raw pipe (1 MiB), os.write -> readinto", pipe, pipe_cpu),
                 ("tv-prefilter end to end (steady state)", steady, steady_cpu),
                 ("tv-prefilter end to end (wall, with start-up)", wall, wall_cpu),
                 ("tv-prefilter end to end, --threads 2", steady2, steady2_cpu),
+                ("tv-prefilter end to end, --batch 1", steady_b1, steady_b1_cpu),
                 ("tv-prefilter end to end, 256-bit vectors", steady_n, steady_n_cpu),
                 (f"ffmpeg tmix=frames=33 + fps=60 ({fouts} out)", ffr, float("nan")),
                 ("Prefilter.push, frames copied in (1 thread)", api_copy, api_copy_cpu),
                 ("Prefilter.push, in the ring (1 thread)", api_zero, api_zero_cpu),
                 ("Prefilter.push, in the ring, 2 Numba threads", api_zero2, api_zero2_cpu),
                 ("Prefilter.push, in the ring, 1 thread, 256-bit", api_zero_n, api_zero_n_cpu),
-                ("Prefilter.push, in the ring, 2 threads, 256-bit", api_zero2_n, api_zero2_n_cpu)]
+                ("Prefilter.push, in the ring, 2 threads, 256-bit", api_zero2_n, api_zero2_n_cpu),
+                ("Prefilter.push, in the ring, async batch 4 (1 thr)", api_b4, api_b4_cpu),
+                ("Prefilter.push, in the ring, async batch 1 (1 thr)", api_b1, api_b1_cpu),
+                ("Prefilter.push, in the ring, async batch 4, 2 thr", api_b4t2, api_b4t2_cpu)]
         for name, v, cpu in rows:
             print(f"{size:10} {name:48} {v:10.0f} {cpu:10.3f} {100 * v / pipe:7.0f}% {v / ffr:9.1f}x")
             speed_bars.append((f"{size} {name}", v, "prefilter" in name.lower(), size))
