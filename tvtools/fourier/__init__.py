@@ -61,8 +61,10 @@ RESYNC_BY_PRECISION = {"single": 256, "double": 1 << 16}
 #: The float64 state's period (kept under its old name).
 RESYNC = RESYNC_BY_PRECISION["double"]
 #: Default tile (rows x samples per row): the unit of static detection and of
-#: the kernel's work; whole 256-sample row runs keep its memory traffic contiguous.
-TILE = (4, 256)
+#: the kernel's work; whole 256-sample row runs keep its memory traffic contiguous. 4096 samples: fewer
+#: per-tile overheads than 1024 (+5-45 %, measured, docs/FOURIER.md), the state (9 bands: 280 KiB in
+#: float32) still in L2, and static detection barely coarser (static-mover: 83 % skipped instead of 87 %).
+TILE = (16, 256)
 #: Frames whose rows hold more than 256 and at most this many samples get tiles of whole rows instead
 #: (:func:`default_tile`): a whole-row tile is one contiguous span of the ring and of the state, so the kernel
 #: slides it in place, without copying its state in and out per chunk.
@@ -274,12 +276,19 @@ def noise_threshold(frames: np.ndarray, factor: float = 8.0) -> float:
     return float(factor * 1.4826 * np.median(d) / np.sqrt(2.0))
 
 
-def default_tile(row_len: int) -> tuple[int, int]:
-    """The tile for frames of ``row_len`` samples per row (width times channels): :data:`TILE`, or whole rows
-    (about 1024 samples per tile) when ``256 < row_len <= WHOLE_ROW_TILE``."""
+def default_tile(row_len: int, rows: int | None = None) -> tuple[int, int]:
+    """The tile for frames of ``row_len`` samples per row (width times channels) and ``rows`` rows:
+    :data:`TILE`, or whole rows (about 4096 samples per tile) when ``256 < row_len <= WHOLE_ROW_TILE``; for
+    frames of fewer than ``16 x`` that many rows, ``ceil(rows / 16)`` rows (at least a quarter of it: about
+    1024 samples), so that small frames still get about 16 tiles (static detection stays local, both threads
+    get work)."""
     if TILE[1] < row_len <= WHOLE_ROW_TILE:
-        return (max(1, (TILE[0] * TILE[1]) // row_len), row_len)
-    return TILE
+        th, tw = max(1, (TILE[0] * TILE[1]) // row_len), row_len
+    else:
+        th, tw = TILE
+    if rows:
+        th = min(th, max(max(1, th // 4), -(-int(rows) // 16)))
+    return (th, tw)
 
 
 def band_frequencies(bands: Sequence[int], window: int, fps: float | None) -> np.ndarray:
@@ -341,8 +350,9 @@ class SlidingDFT:
         that do not change at all (exact); negative: never skip.
     tile : (rows, samples), optional
         Tile size: the unit of the kernel's work and of static detection
-        (default :func:`default_tile`: 4 x 256, or whole rows for rows of
-        257 to 1024 samples). Tiles of whole rows are slid in place.
+        (default :func:`default_tile`: 16 x 256, or whole rows for rows of
+        257 to 1024 samples, about 4096 samples; fewer rows in frames of
+        fewer than 16 tile heights). Tiles of whole rows are slid in place.
     precision : ``"single"`` or ``"double"``
         The sliding arithmetic and state: float32 (default; twice the SIMD
         width, re-anchored every 256 frames) or float64 (re-anchored every
@@ -380,7 +390,7 @@ class SlidingDFT:
         self.offset = float(offset)
         self.static_threshold = float(static_threshold)
         self.row_len = self.shape[1] * (self.shape[2] if len(self.shape) == 3 else 1)
-        tile = default_tile(self.row_len) if tile is None else tile
+        tile = default_tile(self.row_len, self.shape[0]) if tile is None else tile
         self.tile = (max(1, int(tile[0])), max(1, int(tile[1])))
         if precision not in PRECISIONS:
             raise UserError(f"precision must be single or double, got {precision!r}")
