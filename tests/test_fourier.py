@@ -542,3 +542,21 @@ def test_parsing_bands_and_gains():
             parse_gains(bad, 32)
     assert output_ends(50, 32, 10) == [31, 41] and output_ends(50, 32, 10, final=True) == [31, 41, 49]
     assert output_ends(40, 32, 2.5) == [31, 34, 36, 39]  # round half up: 2.5 -> 3, 7.5 -> 8
+
+
+def test_default_tiles_hold_about_4096_samples_and_small_frames_keep_about_16_tiles():
+    """docs/FOURIER.md: 16 x 256 tiles, whole rows for rows of 257-1024 samples (about 4096 samples a tile),
+    and frames of fewer than 16 tile heights get ceil(rows / 16) rows a tile, at least a quarter tile."""
+    from tvtools.fourier import default_tile
+
+    assert default_tile(2048, 1000) == (16, 256)
+    assert default_tile(1024, 1000) == (4, 1024)
+    assert default_tile(512, 480) == (8, 512)
+    assert default_tile(256, 240) == (15, 256)  # 16 tiles of 15 rows
+    assert default_tile(64, 72) == (5, 256)  # ceil(72 / 16) = 5 rows
+    assert default_tile(1024, 8) == (1, 1024)  # at least a quarter of 4 rows: 1
+    assert default_tile(256, 16) == (4, 256)  # a quarter of 16 rows, not 1
+    for rows in range(16, 400, 7):
+        th, _ = default_tile(256, rows)
+        assert th == max(4, min(16, -(-rows // 16)))
+        assert -(-rows // th) >= 12 or th == 4  # about 16 tiles down the frame, or the quarter-tile floor
