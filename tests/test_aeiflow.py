@@ -320,9 +320,11 @@ def test_goal_square_five_draws_beats_the_two_frame_bound():
 @pytest.mark.stress
 def test_square_occluded_pixels_with_fusion():
     """Occluded pixels of square over 5 draws, accurate preset (neighbour
-    fusion on): measured 1.61 px with the no-motion test at 0.4 (1.53 px
-    without it, 1.94 px with it at 0.6; 2.35 px without fusion; the two-frame
-    peers 5.7-8.6 px; issue 7's goal of 1.0 px is not reached)."""
+    fusion on, plain TV): measured 1.61 px with the no-motion test at 0.4
+    (1.53 px without that test, 1.94 px with it at 0.6; 2.35 px without
+    fusion; 2.07 px with the edge-weighted TV of fast/balanced; the two-frame
+    peers 5.7-8.6 px; issue 7's goal of 1.0 px is not reached: in the covered
+    band the energy prefers the smeared solution, docs/AEIFLOW.md)."""
     from tvtools.scenes import get_scene
 
     occ_ee = []

@@ -287,8 +287,13 @@ def aei_flow(short1, long, short2, *, tau1: float = 0.0, tau2: float = 0.0, long
     alpha, beta, lam : float
         Weights of Eq. 13 (defaults 0.01, 0.1, 0.2; paper ranges (0, 0.1],
         [0, 0.5], (0, 1]).
-    theta, levels, factor, max_motion, warps, iterations, tol, edge
+    theta, levels, factor, max_motion, warps, iterations, tol
         As for :func:`tvl1_flow`; ``max_motion`` is per long exposure.
+    edge : float
+        Edge weighting of the TV: w1's by exp(-edge |grad I1|^0.8), w2's by
+        I2's, looked up along the paths across the gaps, and only where the
+        gap is at most 0.05 long exposures (default 3 in fast and balanced,
+        0 in accurate and paper; 0: plain TV).
     s_step : {"search", "descent"}
         Pointwise step of s: exact minimisation of the (not linearised)
         data term over a grid of s values refined between grid points, or

@@ -510,7 +510,9 @@ def parse_floats(text: str | None, what: str, count: int | None = None) -> list[
 @click.option("--tol", type=float, default=None, metavar="PX", help="Stop inner iterations below this RMS update.")
 @click.option("--s-step", type=click.Choice(["search", "descent"]), default=None,
               help="aei: pointwise step of s (exact search, or the paper's descent).")
-@click.option("--edge", type=float, default=None, help="Edge weighting of the TV (0: plain TV).")
+@click.option("--edge", type=float, default=None,
+              help="Edge weighting of the TV, exp(-A |grad I|^0.8) (0: plain TV; aei: w1 on I1's edges, w2 on I2's, "
+                   "where the gap is <= 0.05, default 3 in fast and balanced, 0 in accurate and paper; tvl1: default 5).")
 @click.option("--gaps", default=None, metavar="T1,T2",
               help="aei: gaps before and after the long exposure in units of it (default: from metadata, else 0).")
 @click.option("--gain", default="auto", show_default=True, metavar="auto|metadata|match|none|K",

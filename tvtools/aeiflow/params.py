@@ -71,7 +71,16 @@ class Params:
     s_grid : int
         Grid intervals of the s search.
     edge, edge_power : float
-        TV weight exp(-edge |grad I|^edge_power) (edge = 0: plain TV).
+        TV weight exp(-edge |grad I|^edge_power) (edge = 0: plain TV). AEI:
+        w1 on I1's edges, w2 on I2's, moved into the long image's frame by
+        the gaps along the current paths.
+    edge_gap : float
+        AEI: the edge weights of w1 (w2) are used only where tau1 (tau2)
+        is at most this (in long exposures); beyond it w1's layer boundary
+        in the long image's frame is I1's edge moved by tau1 w1, which the
+        current w1 places too poorly near the boundary (measured through
+        tv-capture's alternate program, tau1 = 0.77, edge 5: 1.36 -> 2.27 px), so
+        plain TV.
     interp : str
         Two-frame warping: ``"cubic"`` (B-spline) or ``"linear"``.
     fuse : float
@@ -140,6 +149,7 @@ class Params:
     static_test: float = 0.0
     static_radius: int = 2
     static_warps: bool = False
+    edge_gap: float = 0.05
 
     def replace(self, **changes) -> Params:
         return dataclasses.replace(self, **{k: v for k, v in changes.items() if v is not None})
@@ -182,12 +192,17 @@ class Params:
 
 #: AEI presets. ``paper`` is the paper's configuration: 5 levels, 10 warps,
 #: 10 iterations, no early stops, the descent step for s (and no no-motion test).
+#: fast and balanced weight the TV of w1 by I1's edges and of w2 by I2's (edge = 3; two-frame mode: 5): a layer
+#: boundary of w1 in the long image's frame is where I1 has the boundary (no gap). Over all pixels that helps every
+#: preset (5 draws: square accurate 0.236 -> 0.210 px, translate 1.003 -> 0.849), but it smears the covered band at
+#: occlusions (accurate occluded: square 1.61 -> 2.07 px, translate 8.96 -> 13.16), so accurate, the preset for the
+#: occlusion timing, keeps plain TV (docs/AEIFLOW.md; ``edge=3`` / ``--edge 3`` gives the other trade).
 _STATIC = dict(static_test=0.6, static_warps=True)
 AEI_PRESETS = {
     "fast": Params(warps=3, iterations=10, irls=1, spacing=1.5, s_grid=8, tol=0.02, level_tol=0.01, tile_tol=0.01,
-                   **_STATIC),
+                   edge=3.0, **_STATIC),
     "balanced": Params(warps=5, iterations=10, irls=1, s_grid=8, tol=0.005, level_tol=0.003, tile_tol=0.003,
-                       **_STATIC),
+                       edge=3.0, **_STATIC),
     "accurate": Params(warps=10, iterations=20, irls=4, spacing=0.5, tol=0.0005, level_tol=0.0005,
                        tile_tol=2e-4, fuse=0.8, fuse_cap=0.02, static_test=0.4, static_warps=True),
     "paper": Params(levels=5, warps=10, iterations=10, tol=0.0, level_tol=0.0, tile_tol=-1.0, s_step="descent"),

@@ -283,6 +283,21 @@ class AEIState:
         return self.w1x, self.w1y, self.w2x, self.w2y, self.s
 
 
+def _gap_weights(g1: np.ndarray, g2: np.ndarray, st: AEIState, tau1: float, tau2: float):
+    """The TV edge weights of w1 and w2 in the long image's frame: the
+    surface that B-pixel x sees at the start of the exposure was at
+    x - tau1 w1(x) in I1 (and the one it sees at the end will be at
+    x + tau2 w2(x) in I2), so w1 jumps where I1's edges are, moved by the
+    gap along the current w1 (bilinear look-up of I1's weights there)."""
+    from .morph import sample
+
+    h, w = st.s.shape
+    yy, xx = np.mgrid[0:h, 0:w].astype(np.float32)
+    a = sample(g1, xx - tau1 * st.w1x, yy - tau1 * st.w1y) if tau1 > 0 else g1
+    b = sample(g2, xx + tau2 * st.w2x, yy + tau2 * st.w2y) if tau2 > 0 else g2
+    return np.ascontiguousarray(a, np.float32), np.ascontiguousarray(b, np.float32)
+
+
 def _near_boundary(st: AEIState, active, radius: int, jump_px: float = 0.25) -> np.ndarray:
     """Pixels of the active tiles within ``radius`` px of a jump of w1 or w2
     (more than ``jump_px`` between 4-neighbours)."""
@@ -400,8 +415,9 @@ def solve_aei(i1: np.ndarray, blur: np.ndarray, i2: np.ndarray, tau1: float, tau
         img1 = pyr.with_gradient(py1[lev])
         img2 = pyr.with_gradient(py2[lev])
         bl = np.ascontiguousarray(pyb[lev], np.float32)
-        g1 = edge_weight(py1[lev], p.edge, p.edge_power)
-        g2 = edge_weight(py2[lev], p.edge, p.edge_power)
+        # edge-weighted TV of w1 (w2) on I1's (I2's) edges only where the gap is short (see Params.edge_gap)
+        g1 = g1_base = edge_weight(py1[lev], p.edge if tau1 <= p.edge_gap else 0.0, p.edge_power)
+        g2 = g2_base = edge_weight(py2[lev], p.edge if tau2 <= p.edge_gap else 0.0, p.edge_power)
         gs = np.ones(size, np.float32)
         coef = np.zeros(size + (12,), np.float32)
         table = np.zeros(size + (p.s_grid + 1,), np.float32) if search else None
@@ -421,6 +437,9 @@ def solve_aei(i1: np.ndarray, blur: np.ndarray, i2: np.ndarray, tau1: float, tau
             work = int(active.sum())
             before = [a.copy() for a in st.arrays()]
             K.aei_linearise(img1, img2, bl, *st.arrays(), tau1, tau2, p.spacing, active, coef)
+            if p.edge > 0 and (0 < tau1 <= p.edge_gap or 0 < tau2 <= p.edge_gap):
+                g1, g2 = _gap_weights(g1_base, g2_base, st, tau1 if tau1 <= p.edge_gap else 0.0,
+                                      tau2 if tau2 <= p.edge_gap else 0.0)
             a1, a2, a3 = active.copy(), active.copy(), active.copy()
             it1, vis1 = K.aei_inner_w(coef, 1, st.w1x, st.w1y, v1x, v1y, st.w2x, st.w2y, st.s, *d1, p.lam, inv_c,
                                       p.theta, p.tau, p.eps, p.irls, p.iterations, p.tol, p.tile_tol, a1, g1)
