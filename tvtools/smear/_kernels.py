@@ -124,24 +124,44 @@ def mode_plate(gray, data, tol, out):
 
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, fastmath={"reassoc", "contract"})
 def ncc_local(win, t, m, use_mask, plain, out):
     """Direct NCC of template ``t`` (h, w) at every placement wholly inside ``win`` (H, W) into ``out``
     (H - h + 1, W - w + 1), float64: Eq. 4, zero-mean unless ``plain``; with ``use_mask`` only the pixels
-    where ``m`` (h, w) is nonzero count (masked NCC). The numpy reference is
-    :func:`tvtools.smear.matching.ncc_direct`."""
+    where ``m`` (h, w) is nonzero count (masked NCC). The template is walked as runs of counted pixels along
+    its rows, each run's sums vectorised (``fastmath`` reassociation: the sums' rounding differs from the
+    numpy reference :func:`tvtools.smear.matching.ncc_direct` by ~1e-15 relative; the tests bound it)."""
     h, w = t.shape
     oh, ow = out.shape
+    # runs (row, first column, end column) of the counted pixels
+    runs = np.empty((h * (w // 2 + 1), 3), np.int64)
+    nr = 0
+    for y in range(h):
+        x = 0
+        while x < w:
+            if (not use_mask) or m[y, x] != 0:
+                x1 = x
+                while x1 < w and ((not use_mask) or m[y, x1] != 0):
+                    x1 += 1
+                runs[nr, 0] = y
+                runs[nr, 1] = x
+                runs[nr, 2] = x1
+                nr += 1
+                x = x1
+            else:
+                x += 1
+    tt = np.empty((h, w), np.float64)
     n = 0.0
     st = 0.0
     stt = 0.0
-    for y in range(h):
-        for x in range(w):
-            if (not use_mask) or m[y, x] != 0:
-                tv = float(t[y, x])
-                n += 1.0
-                st += tv
-                stt += tv * tv
+    for k in range(nr):
+        y = runs[k, 0]
+        for x in range(runs[k, 1], runs[k, 2]):
+            tv = float(t[y, x])
+            tt[y, x] = tv
+            n += 1.0
+            st += tv
+            stt += tv * tv
     if n < 1:
         out[:] = 0.0
         return
@@ -153,13 +173,15 @@ def ncc_local(win, t, m, use_mask, plain, out):
             s1 = 0.0
             s2 = 0.0
             sn = 0.0
-            for y in range(h):
-                for x in range(w):
-                    if (not use_mask) or m[y, x] != 0:
-                        v = float(win[i + y, j + x])
-                        s1 += v
-                        s2 += v * v
-                        sn += v * float(t[y, x])
+            for k in range(nr):
+                y, x0, x1 = runs[k, 0], runs[k, 1], runs[k, 2]
+                wr = win[i + y, j + x0 : j + x1]
+                tr = tt[y, x0:x1]
+                for q in range(x1 - x0):
+                    v = float(wr[q])
+                    s1 += v
+                    s2 += v * v
+                    sn += v * tr[q]
             if plain:
                 out[i, j] = sn
                 d = math.sqrt(max(s2, 0.0) * tden)
@@ -176,3 +198,62 @@ def ncc_local(win, t, m, use_mask, plain, out):
                 out[i, j] = min(1.0, max(-1.0, out[i, j] / den[i, j]))
             else:
                 out[i, j] = 0.0
+
+
+@njit(cache=True, nogil=True)
+def ncc_finish(num, s1, s2, st, stt, n, plain, rel, out):
+    """The scores of a masked NCC map (:func:`tvtools.smear.matching.ncc_map`) from its three correlations:
+    ``num`` (image x template), ``s1`` (image x mask) and ``s2`` (image^2 x mask), each (H, W) float64, and the
+    template's sums ``st``, ``stt`` over its ``n`` pixels: out = (num - s1 st / n) / sqrt((s2 - s1^2 / n)
+    (stt - st^2 / n)) (``plain``: num / sqrt(s2 stt)), 0 where the denominator is below ``rel`` times its
+    maximum, clipped to [-1, 1]. The numpy reference is :func:`tvtools.smear.matching.ncc_finish_reference`."""
+    H, W = num.shape
+    tden = stt if plain else max(stt - st * st / n, 0.0)
+    rmax = np.zeros(H)
+    for i in range(H):
+        m = 0.0
+        for j in range(W):
+            if plain:
+                d = math.sqrt(max(s2[i, j], 0.0) * tden)
+                out[i, j] = num[i, j]
+            else:
+                a = s1[i, j]
+                d = math.sqrt(max(s2[i, j] - a * a / n, 0.0) * tden)
+                out[i, j] = num[i, j] - a * st / n
+            s2[i, j] = d  # the denominator, in place of s2
+            if d > m:
+                m = d
+        rmax[i] = m
+    tiny = rel * max(rmax.max(), 1e-30)
+    for i in range(H):
+        for j in range(W):
+            d = s2[i, j]
+            out[i, j] = min(1.0, max(-1.0, out[i, j] / d)) if d > tiny else 0.0
+
+
+@njit(cache=True, nogil=True)
+def rotate_bilinear(src, y0, x0, cx, cy, c, s, oy, ox, out):
+    """``out[i, j]`` = ``src`` sampled bilinearly at the grid point (x0 + j, y0 + i) rotated by -phi (cos c,
+    sin s) about (cx, cy), in the coordinates of ``src`` whose pixel [0, 0] is the image's (oy, ox); 0 outside
+    [0, H - 1] x [0, W - 1] (scipy.ndimage.map_coordinates, order 1, mode "constant", cval 0: the numpy
+    reference, :func:`tvtools.smear.matching.rotated_template` with ``engine="numpy"``)."""
+    h, w = out.shape
+    H, W = src.shape
+    for i in range(h):
+        gy = y0 + i - cy
+        for j in range(w):
+            gx = x0 + j - cx
+            sx = c * gx + s * gy + cx - ox
+            sy = -s * gx + c * gy + cy - oy
+            if not (sx >= 0.0 and sy >= 0.0 and sx <= W - 1 and sy <= H - 1):
+                out[i, j] = 0.0
+                continue
+            ix = min(int(math.floor(sx)), W - 1)
+            iy = min(int(math.floor(sy)), H - 1)
+            fx = sx - ix
+            fy = sy - iy
+            ix1 = min(ix + 1, W - 1)
+            iy1 = min(iy + 1, H - 1)
+            top = (1.0 - fx) * src[iy, ix] + fx * src[iy, ix1]
+            bot = (1.0 - fx) * src[iy1, ix] + fx * src[iy1, ix1]
+            out[i, j] = (1.0 - fy) * top + fy * bot

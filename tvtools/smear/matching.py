@@ -69,15 +69,15 @@ def wrap_half_turn(a: float) -> float:
     return float(a - math.pi * math.ceil((a - math.pi / 2) / math.pi))
 
 
-def rotated_template(source: np.ndarray, blob: Blob, phi: float, origin=(0, 0)) -> tuple[np.ndarray, float, float]:
+def rotated_template(source: np.ndarray, blob: Blob, phi: float, origin=(0, 0),
+                     engine: str = "numba") -> tuple[np.ndarray, float, float]:
     """The blob's masked intensities rotated by ``phi`` about its centroid.
 
     ``source``: the frame's grayscale with every pixel outside this blob set to 0 (or a crop of it whose
     pixel [0, 0] is the image's pixel ``origin`` = (row, column)). Returns (T, oy, ox): the template
-    (h, w) float32 and the centroid's position in it (row, column).
+    (h, w) float32 and the centroid's position in it (row, column). ``engine``: bilinear sampling by the
+    Numba kernel or by scipy.ndimage.map_coordinates (the reference; equal to rounding).
     """
-    from scipy import ndimage
-
     c, s = math.cos(phi), math.sin(phi)
     cx, cy = float(blob.cx), float(blob.cy)
     dx = blob.xs - cx
@@ -87,21 +87,30 @@ def rotated_template(source: np.ndarray, blob: Blob, phi: float, origin=(0, 0)) 
     # the grid sits on whole image pixels, so that phi = 0 samples the blob exactly (no interpolation)
     x0, x1 = math.floor(rx.min()) - 1, math.ceil(rx.max()) + 1
     y0, y1 = math.floor(ry.min()) - 1, math.ceil(ry.max()) + 1
-    gy, gx = np.mgrid[y0 : y1 + 1, x0 : x1 + 1].astype(np.float64)
-    gx -= cx
-    gy -= cy
-    sx = c * gx + s * gy + cx - origin[1]
-    sy = -s * gx + c * gy + cy - origin[0]
-    t = ndimage.map_coordinates(source, [sy, sx], order=1, mode="constant", cval=0.0, prefilter=False)
-    return t.astype(np.float32), cy - y0, cx - x0
+    if engine == "numpy":
+        from scipy import ndimage
+
+        gy, gx = np.mgrid[y0 : y1 + 1, x0 : x1 + 1].astype(np.float64)
+        gx -= cx
+        gy -= cy
+        sx = c * gx + s * gy + cx - origin[1]
+        sy = -s * gx + c * gy + cy - origin[0]
+        t = ndimage.map_coordinates(source, [sy, sx], order=1, mode="constant", cval=0.0, prefilter=False)
+        return t.astype(np.float32), cy - y0, cx - x0
+    from ._kernels import rotate_bilinear
+
+    t = np.empty((y1 - y0 + 1, x1 - x0 + 1), np.float32)
+    rotate_bilinear(np.ascontiguousarray(source, np.float32), float(y0), float(x0), cx, cy, c, s,
+                    float(origin[0]), float(origin[1]), t)
+    return t, cy - y0, cx - x0
 
 
-def rotated_mask(blob: Blob, phi: float, shape) -> np.ndarray:
+def rotated_mask(blob: Blob, phi: float, shape, engine: str = "numba") -> np.ndarray:
     """The blob's support rotated like :func:`rotated_template` (same grid ``shape``): bool (h, w)."""
     y0, x0 = int(blob.ys.min()) - 2, int(blob.xs.min()) - 2  # a zero rim: bilinear samples fade out as before
     src = np.zeros((int(blob.ys.max()) - y0 + 3, int(blob.xs.max()) - x0 + 3), np.float32)
     src[blob.ys - y0, blob.xs - x0] = 1.0
-    return rotated_template(src, blob, phi, origin=(y0, x0))[0] > 0.5
+    return rotated_template(src, blob, phi, origin=(y0, x0), engine=engine)[0] > 0.5
 
 
 def _box_sums(img: np.ndarray, h: int, w: int) -> np.ndarray:
@@ -112,15 +121,17 @@ def _box_sums(img: np.ndarray, h: int, w: int) -> np.ndarray:
     return ii[h:, w:] - ii[:-h, w:] - ii[h:, :-w] + ii[:-h, :-w]
 
 
-def _spectrum(img: np.ndarray, fs, cache, key):
-    """rfft2 of ``img`` at size ``fs``, kept in ``cache`` (a dict, or None) under (key, fs)."""
+def _spectrum(img, fs, cache, key):
+    """rfft2 of ``img`` (an array, or a function that makes it: called only when the transform is not cached)
+    at size ``fs``, kept in ``cache`` (a dict, or None) under (key, fs)."""
     from scipy import fft as sfft
 
-    if cache is None or key is None:
-        return sfft.rfft2(img, fs)
-    k = (key, tuple(fs))
-    if k not in cache:
-        cache[k] = sfft.rfft2(img, fs)
+    k = None if cache is None or key is None else (key, tuple(fs))
+    if k is None or k not in cache:
+        f = sfft.rfft2(img() if callable(img) else img, fs)
+        if k is None:
+            return f
+        cache[k] = f
     return cache[k]
 
 
@@ -134,7 +145,7 @@ def _fft_size(shape, h, w, pad):
 
 
 def ncc_map(image: np.ndarray, template: np.ndarray, *, plain: bool = False, mask=None, cache=None, key=None,
-            pad=None) -> np.ndarray:
+            pad=None, engine: str = "numba") -> np.ndarray:
     """Normalised cross-correlation (Eq. 4) of ``template`` at every offset of a full correlation with
     ``image`` (both zero outside): array (H + h - 1, W + w - 1), element [i, j] for the template's
     top-left pixel at (i - h + 1, j - w + 1). ``plain``: Eq. 4 as printed; else zero-mean.
@@ -145,7 +156,8 @@ def ncc_map(image: np.ndarray, template: np.ndarray, *, plain: bool = False, mas
 
     ``cache`` (dict), ``key`` (hashable: which image this is) and ``pad`` ((h, w) at least): the image's
     transforms are kept and reused by later calls with the same key (the rotations of one template); the
-    scores do not change."""
+    scores do not change. ``engine``: the scores from the correlations by the Numba kernel or by
+    :func:`ncc_finish_reference`."""
     from scipy import fft as sfft
 
     h, w = template.shape
@@ -162,39 +174,50 @@ def ncc_map(image: np.ndarray, template: np.ndarray, *, plain: bool = False, mas
         # the three full correlations share their transforms: 4 forward and 3 inverse FFTs, not 9 (2 with
         # the image's cached)
         fi = _spectrum(img, fs, cache, None if key is None else (key, "i"))
-        fi2 = _spectrum(img * img, fs, cache, None if key is None else (key, "i2"))
+        fi2 = _spectrum(lambda: img * img, fs, cache, None if key is None else (key, "i2"))
         fm, ft = sfft.rfft2(m[::-1, ::-1], fs), sfft.rfft2(t[::-1, ::-1], fs)
         s1 = sfft.irfft2(fi * fm, fs)[: full[0], : full[1]]
         s2 = sfft.irfft2(fi2 * fm, fs)[: full[0], : full[1]]
         num = sfft.irfft2(fi * ft, fs)[: full[0], : full[1]]
-        st = float(t.sum())
-        stt = float((t * t).sum())
-        if plain:
-            den = np.sqrt(np.maximum(s2, 0.0) * stt)
-        else:
-            num = num - s1 * st / n
-            den = np.sqrt(np.maximum(s2 - s1 * s1 / n, 0.0) * max(stt - st * st / n, 0.0))
-        tiny = 1e-6 * max(float(den.max()), 1e-30)
-        out = np.zeros_like(num)
-        ok = den > tiny
-        out[ok] = num[ok] / den[ok]
-        return np.clip(out, -1.0, 1.0)
+        return _finish(num, s1, s2, float(t.sum()), float((t * t).sum()), n, plain, 1e-6, engine)
     n = float(h * w)
     s1 = _box_sums(image, h, w)
     s2 = _box_sums(np.square(image, dtype=np.float64), h, w)
     fi = _spectrum(image.astype(np.float64), fs, cache, None if key is None else (key, "i"))
+    if not plain:
+        t = t - t.mean()  # zero-mean template: its sum is 0, the window's mean drops out of the numerator
+    num = sfft.irfft2(fi * sfft.rfft2(t[::-1, ::-1], fs), fs)[: full[0], : full[1]]
+    return _finish(num, s1, s2, 0.0, float((t * t).sum()), n, plain, 1e-9, engine)
+
+
+def ncc_finish_reference(num, s1, s2, st: float, stt: float, n: float, plain: bool, rel: float) -> np.ndarray:
+    """The NCC scores from the correlations (numpy; :func:`tvtools.smear._kernels.ncc_finish` is the kernel):
+    ``num`` = image x template, ``s1`` = image x mask, ``s2`` = image^2 x mask (arrays of one shape), the
+    template's sum ``st`` and sum of squares ``stt`` over its ``n`` pixels. Zero-mean: (num - s1 st / n) /
+    sqrt((s2 - s1^2 / n) (stt - st^2 / n)); ``plain``: num / sqrt(s2 stt); 0 where the denominator is at most
+    ``rel`` times its largest value; clipped to [-1, 1]."""
     if plain:
-        num = sfft.irfft2(fi * sfft.rfft2(t[::-1, ::-1], fs), fs)[: full[0], : full[1]]
-        den = np.sqrt(np.maximum(s2, 0.0) * float((t * t).sum()))
+        den = np.sqrt(np.maximum(s2, 0.0) * stt)
     else:
-        t0 = t - t.mean()
-        num = sfft.irfft2(fi * sfft.rfft2(t0[::-1, ::-1], fs), fs)[: full[0], : full[1]]
-        den = np.sqrt(np.maximum(s2 - s1 * s1 / n, 0.0) * float((t0 * t0).sum()))
-    tiny = 1e-9 * max(float(den.max()), 1e-30)
+        num = num - s1 * st / n
+        den = np.sqrt(np.maximum(s2 - s1 * s1 / n, 0.0) * max(stt - st * st / n, 0.0))
+    tiny = rel * max(float(den.max()), 1e-30)
     out = np.zeros_like(num)
     ok = den > tiny
     out[ok] = num[ok] / den[ok]
     return np.clip(out, -1.0, 1.0)
+
+
+def _finish(num, s1, s2, st, stt, n, plain, rel, engine):
+    """:func:`ncc_finish_reference` or its Numba kernel; ``s2`` is overwritten by the kernel."""
+    if engine == "numpy" or num.size == 0:
+        return ncc_finish_reference(num, s1, s2, st, stt, n, plain, rel)
+    from ._kernels import ncc_finish
+
+    out = np.empty(num.shape, np.float64)
+    # s2 (a temporary of the caller's) is overwritten with the denominators
+    ncc_finish(num, s1, s2, float(st), float(stt), float(n), bool(plain), float(rel), out)
+    return out
 
 
 def ncc_direct(window: np.ndarray, template: np.ndarray, *, plain: bool = False, mask=None) -> np.ndarray:
@@ -502,8 +525,11 @@ def track_blobs(gray_a: np.ndarray, labels_a: np.ndarray, blobs_a: list[Blob], m
         # blobs are independent; the FFTs and the Numba kernel release the GIL: one thread per core
         from concurrent.futures import ThreadPoolExecutor
 
+        # the largest (slowest) blobs first, so that the threads finish together
+        order = sorted(range(len(blobs_a)), key=lambda i: -blobs_a[i].area)
         with ThreadPoolExecutor(min(threads, len(blobs_a))) as pool:
-            return list(pool.map(one, blobs_a))
+            done = dict(zip(order, pool.map(lambda i: one(blobs_a[i]), order), strict=True))
+        return [done[i] for i in range(len(blobs_a))]
     return [one(b) for b in blobs_a]
 
 
