@@ -530,7 +530,9 @@ def _closed_stdout(t: Target, bases, d: pathlib.Path) -> Cell:
     if t.name == "tv-info":
         argv.insert(1, "--frames")  # 3000 lines of text
     if t.name == "tv-aeiflow":
-        argv[argv.index("--interpolate") + 1] = "10"  # 11 interpolated 64x48 frames: 135 KiB
+        # 121 interpolated 64x48 float32 frames, 1.4 MiB: more than the 1 MiB pipe buffer the writer asks for
+        # (with 11 frames, 135 KiB, the whole output could land in the buffer before head closed it: exit 0)
+        argv[argv.index("--interpolate") + 1] = "120"
     cmd = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     head = subprocess.Popen(["head", "-c", "100"], stdin=cmd.stdout, stdout=subprocess.PIPE)
     cmd.stdout.close()
