@@ -35,9 +35,10 @@ from numba import njit, prange  # noqa: E402
 
 TILE = 16
 
-#: fastmath flags of the TV-L1 inner loops (reassociation, reciprocals, no NaN/Inf
-#: checks: their inputs are finite by construction); the tests bound the effect
-#: against the numpy references.
+#: fastmath flags of the TV-L1 inner loops and of the AEI kernels (linearisation,
+#: pointwise steps, s table and s search): reassociation, reciprocals, contraction,
+#: approximate functions; no nnan/ninf (NaN/Inf still compare as IEEE). The kernel
+#: tests bound the effect against the numpy references (tests/test_aeiflow_kernels.py).
 FAST = {"nsz", "arcp", "contract", "afn", "reassoc"}
 
 
@@ -68,6 +69,16 @@ def _sample3(img3, x, y):
     b = w00 * img3[r0, c0, 1] + w01 * img3[r0, c1, 1] + w10 * img3[r1, c0, 1] + w11 * img3[r1, c1, 1]
     c = w00 * img3[r0, c0, 2] + w01 * img3[r0, c1, 2] + w10 * img3[r1, c0, 2] + w11 * img3[r1, c1, 2]
     return a, b, c
+
+
+@njit(cache=True, inline="always")
+def _sample1(img3, x, y):
+    """Bilinear look-up of the intensity channel of ``img3`` only at (x, y)."""
+    h, w = img3.shape[0], img3.shape[1]
+    c0, c1, fx = _cell(x, w)
+    r0, r1, fy = _cell(y, h)
+    return ((1.0 - fx) * (1.0 - fy) * img3[r0, c0, 0] + fx * (1.0 - fy) * img3[r0, c1, 0]
+            + (1.0 - fx) * fy * img3[r1, c0, 0] + fx * fy * img3[r1, c1, 0])
 
 
 @njit(cache=True, parallel=True)
@@ -346,7 +357,7 @@ def tvl1_inner(rho_c, gx, gy, u1, u2, p11, p12, p21, p22, lt, theta, tau, n_iter
 #   r1 = B_pred - B  ~ k[0] + k[1] w1x + k[2] w1y + k[3] w2x + k[4] w2y + k[5] s
 #   r2 = I1(p1(s)) - I2(p2(s)) ~ k[6] + k[7] w1x + ... + k[11] s
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, parallel=True, fastmath=FAST)
 def aei_linearise(img1, img2, blur, w1x, w1y, w2x, w2y, s, tau1, tau2, spacing, active, coef):
     """Linearise Eq. 10 (blur data term) and Eq. 11 (brightness constancy)
     around the current (w1, w2, s) on the active tiles.
@@ -431,7 +442,7 @@ def aei_linearise(img1, img2, blur, w1x, w1y, w2x, w2y, s, tau1, tau2, spacing, 
 
 # -- AEI: pointwise step by descent on the regularised L1 -----------------------
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", fastmath=FAST)
 def _irls2(k1, a1, a2, k2, b1, b2, lam, inv_c, ux, uy, vx, vy, eps2, n_irls):
     """argmin_v |k1 + a.v|_eps + lam |k2 + b.v|_eps + |v - u|^2 / (2c),
     |z|_eps = sqrt(z^2 + eps^2), by iteratively reweighted least squares: a
@@ -452,7 +463,7 @@ def _irls2(k1, a1, a2, k2, b1, b2, lam, inv_c, ux, uy, vx, vy, eps2, n_irls):
     return vx, vy
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", fastmath=FAST)
 def _irls1(k1, a, k2, b, lam, inv_c, u, v, eps2, n_irls):
     for _ in range(n_irls):
         z1 = k1 + a * v
@@ -463,7 +474,7 @@ def _irls1(k1, a, k2, b, lam, inv_c, u, v, eps2, n_irls):
     return v
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, parallel=True, fastmath=FAST)
 def _aei_pass_w(spans, count, coef, which, ux, uy, vx, vy, ox, oy, s, p1, p2, p3, p4, lam, inv_c, theta, eps2,
                 n_irls, row_change, row_total):
     h, w = ux.shape
@@ -674,21 +685,21 @@ def _path_cum(img, c, r, vx, vy, tau, nk, spacing, f, e):
     m = max(1, int(math.ceil(math.sqrt(vx * vx + vy * vy) / (nk * spacing))))
     dt = 1.0 / (nk * m)
     t = tau
-    prev, _, _ = _sample3(img, c + t * vx, r + t * vy)
+    prev = _sample1(img, c + t * vx, r + t * vy)
     e[0] = prev
     f[0] = 0.0
     acc = 0.0
     for j in range(1, nk + 1):
         for q in range(m):
             t = tau + ((j - 1) * m + q + 1) * dt
-            cur, _, _ = _sample3(img, c + t * vx, r + t * vy)
+            cur = _sample1(img, c + t * vx, r + t * vy)
             acc += 0.5 * (prev + cur) * dt
             prev = cur
         f[j] = acc
         e[j] = prev
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, parallel=True, fastmath=FAST)
 def aei_s_table(img1, img2, blur, w1x, w1y, w2x, w2y, tau1, tau2, spacing, lam, eps, active, table):
     """``table[r, c, k]`` = |B_pred(s_k) - B|_eps + lam |I1(p1(s_k)) - I2(p2(s_k))|_eps
     for s_k = k / K (K = table.shape[2] - 1), the flows fixed: the exact
@@ -815,28 +826,33 @@ def aei_fuse(img1, img2, blur, w1x, w1y, w2x, w2y, s, rows, cols, radii, tau1, t
 def _s_search(tab, u, inv_c):
     """argmin over s in [0, 1] of D(s) + (s - u)^2 inv_c / 2, D piecewise linear
     through the table's values at s_k = k / K: the exact minimiser of each
-    segment (a quadratic plus a line), best segment wins."""
+    segment (a quadratic plus a line), best segment wins (the first on a tie).
+    Branch-free inner loop (min/max and selects), the division by ``inv_c``
+    hoisted: the hot loop of the s step."""
     nk = tab.shape[0] - 1
+    c_inv = 1.0 / inv_c
+    half = 0.5 * inv_c
+    dk = 1.0 / nk
     best = 0.0
     bestv = 1e300
+    t0 = np.float64(tab[0])
     for j in range(nk):
-        a = j / nk
-        bnd = (j + 1) / nk
-        slope = (tab[j + 1] - tab[j]) * nk
+        a = j * dk
+        bnd = (j + 1) * dk
+        t1 = np.float64(tab[j + 1])
+        slope = (t1 - t0) * nk
         # minimiser of tab[j] + slope (s - a) + inv_c/2 (s - u)^2 on [a, b]
-        s = u - slope / inv_c
-        if s < a:
-            s = a
-        elif s > bnd:
-            s = bnd
-        v = tab[j] + slope * (s - a) + 0.5 * inv_c * (s - u) * (s - u)
-        if v < bestv:
-            bestv = v
-            best = s
+        s = min(max(u - slope * c_inv, a), bnd)
+        d = s - u
+        v = t0 + slope * (s - a) + half * d * d
+        take = v < bestv
+        bestv = v if take else bestv
+        best = s if take else best
+        t0 = t1
     return best
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, parallel=True, fastmath=FAST)
 def _aei_pass_s_search(spans, count, table, us, vs, p1, p2, inv_c, theta, row_change, row_total):
     h, w = us.shape
     for r in prange(h):

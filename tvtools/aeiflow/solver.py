@@ -346,12 +346,23 @@ def static_score(img1: np.ndarray, img2: np.ndarray, blur: np.ndarray, nk: int, 
     stay at x, so B_pred(s) = s I1(x) + (1 - s) I2(x) and Eq. 11 is
     I1(x) - I2(x) for any gaps (the column of :func:`aei_s_table` for zero flows)."""
     sk = (np.arange(nk + 1) / nk).astype(np.float32)
-    a, b, c = (np.asarray(x, np.float32)[..., None] for x in (img1, img2, blur))
-    z1 = sk * a + (1 - sk) * b - c
+    a, b, c = (np.asarray(x, np.float32) for x in (img1, img2, blur))
     e2 = np.float32(eps * eps)
-    d1 = np.sqrt(z1 * z1 + e2).min(axis=2)
-    z2 = (a - b)[..., 0]
+    d1 = None
+    for k in range(nk + 1):  # one (H, W) plane per grid value: no (H, W, nk + 1) temporaries
+        z1 = sk[k] * a + (np.float32(1) - sk[k]) * b - c
+        dk = np.sqrt(z1 * z1 + e2)
+        d1 = dk if d1 is None else np.minimum(d1, dk, out=d1)
+    z2 = a - b
     return (d1 + lam * np.sqrt(z2 * z2 + e2)).astype(np.float32)
+
+
+def _table_min(table: np.ndarray) -> np.ndarray:
+    """table.min(axis=2), plane by plane (numpy's reduction over a short last axis is ~10x slower)."""
+    cur = table[..., 0].copy()
+    for k in range(1, table.shape[2]):
+        np.minimum(cur, table[..., k], out=cur)
+    return cur
 
 
 def _static_test(st: AEIState, table: np.ndarray, zero: np.ndarray, active, p: Params) -> int:
@@ -367,7 +378,7 @@ def _static_test(st: AEIState, table: np.ndarray, zero: np.ndarray, active, p: P
     from scipy.ndimage import uniform_filter
 
     size = 2 * p.static_radius + 1
-    cur = table.min(axis=2)
+    cur = _table_min(table)
     take = uniform_filter(zero, size, mode="nearest") < p.static_test * uniform_filter(cur, size, mode="nearest")
     h, w = zero.shape
     take &= np.repeat(np.repeat(active.astype(bool), TILE, 0), TILE, 1)[:h, :w]
