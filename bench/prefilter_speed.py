@@ -358,7 +358,6 @@ def main() -> None:
     check(a.plot)
     print(f"# 512-bit vectors (tvtools.prefilter.vectors, the tv-prefilter default): {'on' if on else 'off'}")
     speed_bars, static_points = [], []
-    os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")  # as tv-prefilter itself sets it (see its cli.py)
     n = 400 if a.quick else a.frames
     nf = 100 if a.quick else a.ffmpeg_frames
     print(f"# bench/prefilter_speed.py: 500 -> 60 frames/s, mitchell (~33 taps); {platform.machine()}, "

@@ -27,9 +27,9 @@ import math
 
 import numpy as np
 
-from .api import quiet_spin
+from tvtools.openmp import quiet_spin
 
-quiet_spin()  # before numba starts its OpenMP threads: see quiet_spin
+quiet_spin()  # before numba starts its OpenMP threads (tvtools/openmp.py)
 
 from numba import njit, prange  # noqa: E402
 

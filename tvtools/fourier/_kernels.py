@@ -71,16 +71,13 @@ def _load_rows(ring, row, r0, r1, c0, c1, row_len, du):
 
 
 @njit(cache=True)
-def _diff_rows(ring, rn, ro, r0, r1, c0, c1, row_len, du, tmp):
+def _diff_rows(ring, rn, ro, r0, r1, c0, c1, row_len, du):
     """``du`` = frame ``rn`` minus frame ``ro`` over the tile, each converted
-    to ``du``'s type first (exact for integer samples up to 2^24 in float32)."""
+    to ``du``'s type first (exact for integer samples up to 2^24 in float32):
+    :func:`_diff_span` row by row."""
     w_ = c1 - c0
     for r in range(r0, r1):
-        a = ring[rn, r * row_len + c0 : r * row_len + c1]
-        b = ring[ro, r * row_len + c0 : r * row_len + c1]
-        dst = du[(r - r0) * w_ : (r - r0 + 1) * w_]
-        for c in range(w_):
-            dst[c] = _as(dst, a[c]) - _as(dst, b[c])
+        _diff_span(ring, rn, ro, r * row_len + c0, r * row_len + c1, du[(r - r0) * w_ : (r - r0 + 1) * w_])
 
 
 def _as(like, x):
@@ -475,7 +472,6 @@ def _tile(ring, t0, n, W, kbin, realbin, ctab, stab, combo_idx, combo_conj, comb
             return
         dc = fr[i0]
         du = np.empty(m)
-        tmp = np.empty(w_)
         if tau == 0.0 and not zero_ref:
             # nothing changes: every window's DC is W times the samples
             _load_rows(ring, ta % L, r0, r1, c0, c1, row_len, dc)
@@ -494,7 +490,7 @@ def _tile(ring, t0, n, W, kbin, realbin, ctab, stab, combo_idx, combo_conj, comb
         for j in range(n):
             t = t0 + j
             if t >= W:
-                _diff_rows(ring, t % L, (t - W) % L, r0, r1, c0, c1, row_len, du, tmp)
+                _diff_rows(ring, t % L, (t - W) % L, r0, r1, c0, c1, row_len, du)
             else:
                 _load_rows(ring, t % L, r0, r1, c0, c1, row_len, du)
             for q in range(m):
@@ -518,7 +514,6 @@ def _tile(ring, t0, n, W, kbin, realbin, ctab, stab, combo_idx, combo_conj, comb
         ai = np.empty((nb, m), re.dtype)
         so = 0
     D = np.empty((8, m), re.dtype)
-    tmp = np.empty(w_, re.dtype)
     if stale[tile]:
         # exact re-anchoring: the window before the chunk summed afresh, by the same grouped update from zero
         for i in range(nb):
@@ -561,7 +556,7 @@ def _tile(ring, t0, n, W, kbin, realbin, ctab, stab, combo_idx, combo_conj, comb
             if tt >= W and inplace:
                 _diff_span(ring, tt % L, (tt - W) % L, so, so + m, D[u])
             elif tt >= W:
-                _diff_rows(ring, tt % L, (tt - W) % L, r0, r1, c0, c1, row_len, D[u], tmp)
+                _diff_rows(ring, tt % L, (tt - W) % L, r0, r1, c0, c1, row_len, D[u])
             else:
                 _load_rows(ring, tt % L, r0, r1, c0, c1, row_len, D[u])
         _update(D, g, ar, ai, so, realbin, ctab, stab, t, W, m)

@@ -128,9 +128,8 @@ def show_kernel(o: Options) -> None:
 def run_prefilter(o: Options) -> None:
     import os
 
-    # Numba's OpenMP pool: idle threads sleep instead of spinning, which on a small shared machine (and
-    # with our reader thread running beside the kernels) would take the cores the work needs.
-    os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+    # Numba's OpenMP threads spin only briefly at a barrier (tvtools.openmp.quiet_spin, set by every command at
+    # start-up), so they do not take the core our reader thread needs beside the kernels.
     from tvtools.prefilter.vectors import wide_vectors
 
     wide_vectors()  # 512-bit vectors on AVX-512 hosts: must precede the first numba import
