@@ -262,7 +262,7 @@ def section_bandpass(T, H, Wd, repeat):
           "sidelobes).\n")
 
 
-def section_static(repeat, n=300):
+def section_static(repeat, n=600):
     from tvtools.drivers import open_camera
 
     cam = open_camera("sim", scene="static-mover", params={"width": 256, "height": 240}, dtype="uint16", fps=FS,
@@ -275,25 +275,40 @@ def section_static(repeat, n=300):
             if len(frames) == n:
                 break
     x = np.stack(frames)
-    ours_streaming(x[: 2 * W])
     pix = np.arange(0, x[0].size, 7)
-    t_full, (sd_full, full) = best(lambda: ours_streaming(x, tau=-1.0, pix=pix), repeat)
-    t_skip, (sd_skip, skip) = best(lambda: ours_streaming(x, tau=0.0, pix=pix), repeat)
-    t_fp, _ = best(lambda: ours_streaming(x, power=True, tau=-1.0), repeat)
-    t_sp, _ = best(lambda: ours_streaming(x, power=True, tau=0.0), repeat)
+    runs = {("coef", -1.0): lambda: ours_streaming(x, tau=-1.0, pix=pix),
+            ("coef", 0.0): lambda: ours_streaming(x, tau=0.0, pix=pix),
+            ("power", -1.0): lambda: ours_streaming(x, power=True, tau=-1.0),
+            ("power", 0.0): lambda: ours_streaming(x, power=True, tau=0.0)}
+    for power in (False, True):  # compile and warm up
+        ours_streaming(x[: 2 * W], power=power, tau=0.0)
+    t = {k: float("inf") for k in runs}
+    cpu = dict(t)
+    got = {}
+    for _ in range(repeat):  # interleaved: the machine's drift hits every configuration alike
+        for k, fn in runs.items():
+            t0, c0 = time.perf_counter(), time.process_time()
+            got[k] = fn()
+            t[k] = min(t[k], time.perf_counter() - t0)
+            cpu[k] = min(cpu[k], time.process_time() - c0)
+    (sd_skip, skip), (_, full) = got[("coef", 0.0)], got[("coef", -1.0)]
     a, b = np.concatenate(skip), np.concatenate(full)
     diff = float(np.abs(a - b).max() / np.abs(b).max())
     frac = sd_skip.stats["static"] / sd_skip.stats["tile_chunks"]
-    print(f"### Static tiles skipped: static-mover (sim camera), 256x240 uint16, {n} frames, streaming\n")
-    table([("every tile slid: coefficients", f"{n / t_full:,.0f}", "1.00", "0 %", "-"),
-           ("static tiles skipped (threshold 0: exact): coefficients", f"{n / t_skip:,.0f}",
-            f"{t_full / t_skip:.2f}", f"{100 * frac:.0f} %", f"{diff:.1e}"),
-           ("every tile slid: band power", f"{n / t_fp:,.0f}", "1.00", "0 %", "-"),
-           ("static tiles skipped: band power", f"{n / t_sp:,.0f}", f"{t_fp / t_sp:.2f}", f"{100 * frac:.0f} %",
-            "-")],
-          ["method", "input frames/s", "speed-up", "tile-chunks skipped", "max rel. difference"])
-    print("The skipped tiles still write their outputs (DC summed directly, zeros); the difference is over every "
-          "7th sample of every output.\n")
+    print(f"### Static tiles skipped: static-mover (sim camera), 256x240 uint16, {n} frames, streaming "
+          f"(best of {repeat}, interleaved)\n")
+    rows = []
+    for kind, label in (("coef", "coefficients"), ("power", "band power")):
+        f, k = (kind, -1.0), (kind, 0.0)
+        rows.append((f"every tile slid: {label}", f"{n / t[f]:,.0f}", "1.00", f"{n / cpu[f]:,.0f}", "1.00", "0 %",
+                     "-"))
+        rows.append((f"static tiles skipped (threshold 0: exact): {label}", f"{n / t[k]:,.0f}", f"{t[f] / t[k]:.2f}",
+                     f"{n / cpu[k]:,.0f}", f"{cpu[f] / cpu[k]:.2f}", f"{100 * frac:.0f} %",
+                     f"{diff:.1e}" if kind == "coef" else "-"))
+    table(rows, ["method", "input frames/s", "speed-up", "frames/CPU-s", "CPU speed-up", "tile-chunks skipped",
+                 "max rel. difference"])
+    print("A skipped tile writes its DC (summed directly) and leaves its zero bands alone where the reused output "
+          "buffer holds zeros already; the difference is over every 7th sample of every output.\n")
 
 
 def section_stability(N=1_000_000):
@@ -362,6 +377,8 @@ def main() -> int:
     ap.add_argument("--repeat", type=int, default=3, help="runs of each timing (the best is kept)")
     ap.add_argument("--no-stability", action="store_true", help="skip the 10^6-frame stability table")
     ap.add_argument("--quick", action="store_true", help="small sizes (a smoke test)")
+    ap.add_argument("--sections", default="transform,bandpass,static,stability",
+                    help="comma-separated subset of transform,bandpass,static,stability")
     _plot.add_plot_option(ap)
     a = ap.parse_args()
     _plot.check(a.plot)
@@ -378,14 +395,18 @@ def main() -> int:
         if a.plot:
             plot(a.plot, {"quick 64x48": rows}, {})
         return 0
-    paper = section_transform(a.frames, 240, 256, np.uint16, a.repeat, 30, "Paper configuration", t_ref)
-    big = section_transform(a.big_frames, 1000, 1024, np.uint8, max(1, a.repeat - 1), 3, "1 MPixel", t_ref)
-    if a.plot:
-        plot(a.plot, {"240x256 uint16": paper, "1000x1024 uint8": big},
-             {"240x256 uint16": 20_000.0, "1000x1024 uint8": 2 * FS})
-    section_bandpass(600, 120, 128, a.repeat)
-    section_static(a.repeat)
-    if not a.no_stability:
+    sections = set(a.sections.split(","))
+    if "transform" in sections:
+        paper = section_transform(a.frames, 240, 256, np.uint16, a.repeat, 30, "Paper configuration", t_ref)
+        big = section_transform(a.big_frames, 1000, 1024, np.uint8, max(1, a.repeat - 1), 3, "1 MPixel", t_ref)
+        if a.plot:
+            plot(a.plot, {"240x256 uint16": paper, "1000x1024 uint8": big},
+                 {"240x256 uint16": 20_000.0, "1000x1024 uint8": 2 * FS})
+    if "bandpass" in sections:
+        section_bandpass(600, 120, 128, a.repeat)
+    if "static" in sections:
+        section_static(max(a.repeat, 5))
+    if "stability" in sections and not a.no_stability:
         section_stability()
     return 0
 

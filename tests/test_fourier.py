@@ -361,6 +361,40 @@ def test_static_mover_tiles_skipped_and_outputs_match_the_full_computation():
     assert np.abs(loose.coefficients - full.coefficients).max() <= 32 * tau + 1e-3
 
 
+def test_static_tiles_in_a_reused_output_buffer_are_exact_whatever_it_held():
+    """Static tiles write only their DC and leave zero bands that already hold zeros untouched: outputs written
+    into a reused buffer filled with garbage (NaN, -0.0, Inf, random values) in between, for rect and tapered
+    bands, coefficients and power, equal the DFT computed from the samples (numpy), every window."""
+    rng = np.random.default_rng(21)
+    x = np.full((160, 16, 24), 900, np.uint16)
+    x[:, 8:, 12:] = (rng.random((160, 8, 12)) * 4000).astype(np.uint16)  # one active tile of four
+    x[100:, :8, :12] += 7  # a static tile that steps once (active around the step, static again later)
+    for taper, bands in (("rect", "0-8"), ("hann", "0-4,9")):
+        for power in (False, True):
+            sd = SlidingDFT(x.shape[1:], x.dtype, window=32, bands=bands, taper=taper, tile=(8, 12), chunk=40,
+                            static_threshold=0.0, offset=100.0)
+            K = len(sd.bands)
+            buf = np.empty((8, K) + x.shape[1:], np.float32 if power else np.complex64)
+            i, got, ends_all = 0, [], []
+            while i < len(x):
+                k = min(sd.capacity - sd.pending, len(x) - i)
+                sd.push(x[i : i + k])
+                i += k
+                ends = [e for e in range(31, len(x), 5) if sd.done <= e < sd.count]
+                out = sd.process(ends, power=power, out=buf)
+                got.append(out.copy())
+                ends_all += ends
+                junk = buf.view(np.float32)
+                junk[...] = rng.choice(np.array([np.nan, -0.0, np.inf, 3.0, 0.0], np.float32), junk.shape)
+            got = np.concatenate(got)
+            assert sd.stats["static"] > 0
+            want = exact_dft(x, np.array(ends_all), 32, sd.bands, taper, offset=100.0)
+            if power:
+                want = np.abs(want) ** 2
+            assert np.isfinite(got).all()
+            assert rel_err(got, want) < 2e-6, (taper, power)
+
+
 # -- scenes: the fan at three speeds, regions at different speeds ------------------------------------
 
 

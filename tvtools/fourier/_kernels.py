@@ -39,7 +39,7 @@ from tvtools.openmp import quiet_spin
 
 quiet_spin()  # before numba starts its OpenMP threads (tvtools/openmp.py)
 
-from numba import njit, prange  # noqa: E402
+from numba import njit, prange, types  # noqa: E402
 from numba.extending import overload  # noqa: E402
 
 # -- the sliding DFT over one chunk --------------------------------------------
@@ -365,6 +365,78 @@ def _emit(o, e, W, ar, ai, so, xr, xi, kbin, ctab, stab, combo_idx, combo_conj, 
 
 
 @njit(cache=True)
+def _zero_unless_zero(span):
+    """Set ``span`` to zeros unless it holds zeros already: reading a reused
+    output buffer costs about half of writing it (no read for ownership, no
+    write-back), and a static tile's bands stay zero from one output to the
+    next. Any non-zero bit pattern (-0.0, NaN included) is rewritten."""
+    nz = np.uint32(0)
+    for c in range(span.shape[0]):
+        nz |= span[c]
+    if nz != 0:
+        for c in range(span.shape[0]):
+            span[c] = 0
+
+
+@njit(cache=True, fastmath={"contract"})
+def _emit_static(o, dc, i0, combo_idx, combo_w, dcoff, outf, r0, r1, c0, c1, row_len, power):
+    """Output ``o`` of a static tile, whose only non-zero rect bin is the DC
+    (index ``i0`` in the bins, -1 when not computed) with window sums ``dc``
+    (float64, the tile's samples rows after rows): band ``b`` is the real
+    ``sum_j combo_w[b, j] (dc - dcoff)`` over its entries on the DC bin (a
+    taper's neighbouring bins are zero; conjugation leaves a real value as it
+    is), or zero. ``outf`` as in :func:`_emit` (float32 pairs or power)."""
+    K = combo_idx.shape[0]
+    J = combo_idx.shape[1]
+    w_ = c1 - c0
+    per = 1 if power else 2
+    for bnd in range(K):
+        wdc = 0.0
+        for j in range(J):
+            if i0 >= 0 and combo_idx[bnd, j] == i0:
+                wdc += combo_w[bnd, j]
+        ob = outf[o, bnd]
+        if wdc == 0.0:
+            obu = ob.view(np.uint32)
+            for r in range(r0, r1):
+                _zero_unless_zero(obu[per * (r * row_len + c0) : per * (r * row_len + c1)])
+            continue
+        for r in range(r0, r1):
+            dst = ob[per * (r * row_len + c0) : per * (r * row_len + c1)]
+            src = dc[(r - r0) * w_ : (r - r0 + 1) * w_]
+            for cc in range(w_):
+                v = wdc * (src[cc] - dcoff)
+                if power:
+                    dst[cc] = v * v
+                else:
+                    dst[2 * cc] = v
+                    dst[2 * cc + 1] = 0.0
+
+
+def _differ(a, b):
+    """Whether the samples ``a`` and ``b`` (1-D, one type) differ anywhere: 1 or 0 (inside kernels only)."""
+    return int(np.any(a != b))
+
+
+@overload(_differ)
+def _differ_ov(a, b):
+    if isinstance(a.dtype, types.Integer):
+        def impl(a, b):  # OR of XORs in the samples' own width: fully vectorised, no per-lane count
+            acc = a.dtype.type(0)
+            for c in range(a.shape[0]):
+                acc |= a[c] ^ b[c]
+            return 1 if acc != 0 else 0
+        return impl
+
+    def impl_float(a, b):  # -0.0 equals 0.0 and NaN differs from itself, as numpy's != has it
+        n = 0
+        for c in range(a.shape[0]):
+            n += a[c] != b[c]
+        return 1 if n else 0
+    return impl_float
+
+
+@njit(cache=True)
 def _moved(ring, row, rref, r0, r1, c0, c1, row_len, tau, zero_ref):
     """Samples of the tile in frame ``row`` that differ by more than ``tau``
     from frame ``rref`` (or from zero): an integer count, in the samples' own
@@ -377,8 +449,7 @@ def _moved(ring, row, rref, r0, r1, c0, c1, row_len, tau, zero_ref):
             for c in range(c1 - c0):
                 moved += a[c] != 0
         elif tau == 0.0:
-            for c in range(c1 - c0):
-                moved += a[c] != b[c]
+            moved += _differ(a, b)
         elif zero_ref:
             for c in range(c1 - c0):
                 moved += abs(np.float64(a[c])) > tau
@@ -420,12 +491,11 @@ def _tile(ring, t0, n, W, kbin, realbin, ctab, stab, combo_idx, combo_conj, comb
             if _moved(ring, t % L, rref, r0, r1, c0, c1, row_len, tau, zero_ref):
                 static = False
                 break
-    if not finite or static:
+    if not finite:
         fr = np.empty((nb, m))
         fi = np.empty((nb, m))
         gr = np.empty((nb, m))
         gi = np.empty((nb, m))
-    if not finite:
         # 2a. non-finite samples: every window straight from its samples in float64 (NaN stays in the windows
         # holding it)
         mode[tile] = 2
@@ -454,34 +524,29 @@ def _tile(ring, t0, n, W, kbin, realbin, ctab, stab, combo_idx, combo_conj, comb
         return
     if static:
         # 2b. static tile: every rect bin but DC is zero; the DC is a running window sum in float64 (exact for
-        # integer samples; for float ones re-summed from the window at every chunk)
+        # integer samples; for float ones re-summed from the window at every chunk). Only the DC is written;
+        # the zero bands are written only where the output does not hold zeros already (a reused buffer).
         mode[tile] = 1
-        for i in range(nb):
-            for q in range(m):
-                fr[i, q] = 0.0
-                fi[i, q] = 0.0
         i0 = -1
         for i in range(nb):
             if kbin[i] == 0:
                 i0 = i
+        dc = np.zeros(m)
         if i0 < 0:  # no DC requested: every output of this tile is zero
             for o in range(n_out):
-                _emit(o, ends[o], W, fr, fi, 0, gr, gi, kbin, ctab, stab, combo_idx, combo_conj, combo_w, plain, out,
-                      r0, r1, c0, c1, row_len, False, power, dcoff)
+                _emit_static(o, dc, i0, combo_idx, combo_w, dcoff, out, r0, r1, c0, c1, row_len, power)
             stale[tile] = True
             return
-        dc = fr[i0]
-        du = np.empty(m)
         if tau == 0.0 and not zero_ref:
             # nothing changes: every window's DC is W times the samples
             _load_rows(ring, ta % L, r0, r1, c0, c1, row_len, dc)
             for q in range(m):
                 dc[q] *= W
             for o in range(n_out):
-                _emit(o, ends[o], W, fr, fi, 0, gr, gi, kbin, ctab, stab, combo_idx, combo_conj, combo_w, plain, out,
-                      r0, r1, c0, c1, row_len, False, power, dcoff)
+                _emit_static(o, dc, i0, combo_idx, combo_w, dcoff, out, r0, r1, c0, c1, row_len, power)
             stale[tile] = True
             return
+        du = np.empty(m)
         for t in range(max(t0 - W, 0), t0):  # the window before the chunk
             _load_rows(ring, t % L, r0, r1, c0, c1, row_len, du)
             for q in range(m):
@@ -496,8 +561,7 @@ def _tile(ring, t0, n, W, kbin, realbin, ctab, stab, combo_idx, combo_conj, comb
             for q in range(m):
                 dc[q] += du[q]
             while oi < n_out and ends[oi] == t:
-                _emit(oi, t, W, fr, fi, 0, gr, gi, kbin, ctab, stab, combo_idx, combo_conj, combo_w, plain, out, r0,
-                      r1, c0, c1, row_len, False, power, dcoff)
+                _emit_static(oi, dc, i0, combo_idx, combo_w, dcoff, out, r0, r1, c0, c1, row_len, power)
                 oi += 1
         stale[tile] = True
         return
