@@ -320,35 +320,38 @@ def test_goal_square_five_draws_beats_the_two_frame_bound():
 @pytest.mark.stress
 def test_square_occluded_pixels_with_fusion():
     """Occluded pixels of square over 5 draws, accurate preset (neighbour
-    fusion on, plain TV): measured 1.61 px with the no-motion test at 0.4
-    (1.53 px without that test, 1.94 px with it at 0.6; 2.35 px without
-    fusion; 2.07 px with the edge-weighted TV of fast/balanced; the two-frame
-    peers 5.7-8.6 px; issue 7's goal of 1.0 px is not reached: in the covered
-    band the energy prefers the smeared solution, docs/AEIFLOW.md)."""
+    fusion, plain TV, then the occlusion post-pass): issue 7's goal, 1.0 px
+    on the occluded pixels (the two-frame peers 5.7-8.6 px; the solve alone
+    1.5-1.6 px: on some draws it ends in a local minimum with the layers
+    swapped in the unseen parts of the paths, docs/AEIFLOW.md), and the
+    all-pixel goal 0.37 px."""
     from tvtools.scenes import get_scene
 
-    occ_ee = []
+    occ_ee, all_ee = [], []
     for seed in range(5):
         sc = get_scene("square", seed=seed)
         unit = 1 / 30
         res = aei_flow(sc.render(0.0), sc.exposure(0.0, unit), sc.render(unit), preset="accurate")
         occ_ee.append(summary(res.forward, sc.flow(0.0, unit), sc.occlusion(0.0, unit).mask)[1])
-    assert np.mean(occ_ee) < 1.8, occ_ee
+        all_ee.append(summary(res.forward, sc.flow(0.0, unit))[1])
+    assert np.mean(occ_ee) <= 1.0, occ_ee
+    assert np.mean(all_ee) <= 0.37, all_ee
 
 
 @pytest.mark.stress
 def test_goal_large_motion_translate():
     """translate (30 px per long exposure, occlusion): the two-frame peers
-    miss the object (about 3.6 px); the long exposure keeps us near 1 px."""
+    miss the object (about 3.6 px); the long exposure records the path:
+    issue 7's goal, 0.8 px (accurate with the occlusion post-pass)."""
     from tvtools.scenes import get_scene
 
     mees = []
-    for seed in range(3):
+    for seed in range(5):
         sc = get_scene("translate", seed=seed)
         unit = 1 / 30
         res = aei_flow(sc.render(0.0), sc.exposure(0.0, unit), sc.render(unit), preset="accurate")
         mees.append(summary(res.forward, sc.flow(0.0, unit))[1])
-    assert np.mean(mees) < 1.2, mees
+    assert np.mean(mees) <= 0.8, mees
 
 
 @pytest.mark.stress

@@ -116,6 +116,52 @@ def test_results_do_not_depend_on_the_thread_count():
     assert abs(np.median(f2[8:-8, 8:-8, 0]) - 2) < 0.1 and abs(np.median(f2[8:-8, 8:-8, 1]) - 1) < 0.1
 
 
+@pytest.mark.parametrize("threads", [2, 3, 5])
+def test_banded_inner_steps_do_not_depend_on_the_band_count(threads):
+    """The w and s inner iterations cut the rows into one band per thread and
+    recompute each band's halo row: 1 band and several give the same bits,
+    with tiles switching off on the way (and the same tiles)."""
+    import numba
+
+    from tvtools.aeiflow import _kernels as K
+
+    if numba.config.NUMBA_NUM_THREADS < threads:
+        pytest.skip(f"needs {threads} Numba threads")
+    h, w = 45, 84
+    rng = np.random.default_rng(3)
+    coef = rng.normal(0, 0.05, (h, w, 12)).astype(np.float32)
+    fx, fy, ox, oy = (rng.normal(0, 1, (h, w)).astype(np.float32) for _ in range(4))
+    s = rng.uniform(0.05, 0.95, (h, w)).astype(np.float32)
+    table = rng.uniform(0, 0.1, (h, w, 9)).astype(np.float32)
+    # a quiet left part (2 tile columns): no residual at w = 0, a flat s table at s = 0.5; its tiles freeze
+    coef[:, :40] = 0
+    for a in (fx, fy, ox, oy):
+        a[:, :40] = 0
+    s[:, :40] = 0.5
+    table[:, :40] = 0.05
+    g = rng.uniform(0.2, 1, (h, w)).astype(np.float32)
+    outs = []
+    old = numba.get_num_threads()
+    try:
+        for n in (1, threads):
+            numba.set_num_threads(n)
+            ux, uy, vx, vy = fx.copy(), fy.copy(), fx.copy(), fy.copy()
+            d = [np.zeros((h, w), np.float32) for _ in range(4)]
+            act = np.ones((3, 6), np.uint8)
+            r1 = K.aei_inner_w(coef, 2, ux, uy, vx, vy, ox, oy, s, *d, 0.2, 0.03, 0.3, 0.125, 0.001, 1, 10, 0.0,
+                               0.01, act, g)
+            us, vs = s.copy(), s.copy()
+            ds = [np.zeros((h, w), np.float32) for _ in range(2)]
+            a2 = np.ones((3, 6), np.uint8)
+            r2 = K.aei_inner_s_search(table, us, vs, *ds, 0.3, 0.3, 0.125, 10, 0.0, 0.003, a2, g)
+            outs.append((r1, r2, act, a2, ux, uy, vx, vy, *d, us, vs, *ds))
+    finally:
+        numba.set_num_threads(old)
+    assert outs[0][0][1] < outs[0][0][0] * 18 and outs[0][1][1] < outs[0][1][0] * 18   # some tiles switched off
+    for a, b in zip(*outs, strict=True):
+        np.testing.assert_array_equal(a, b)
+
+
 @pytest.mark.stress
 def test_two_threads_are_not_slower_than_one():
     """225x320 AEI field, balanced, best of 3, interleaved, in a fresh process

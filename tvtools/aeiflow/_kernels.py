@@ -18,7 +18,12 @@ Every kernel has a plain numpy counterpart of the same name in
   changed by more than ``tile_tol`` px (squared change above
   ``tile_tol**2``). ``tile_tol < 0`` keeps every tile active (the exact
   reference iteration). Frozen tiles keep their values and act as boundary
-  conditions for their active neighbours.
+  conditions for their active neighbours;
+* the AEI w and s inner iterations (:func:`aei_inner_w`,
+  :func:`aei_inner_s_search`) run their pointwise, TV and dual steps in
+  float32 arithmetic over contiguous rows, vectorised, one parallel region
+  per iteration (see the comment above :func:`_irls2_step`); the kernel
+  tests bound the difference to the float64 references.
 """
 
 from __future__ import annotations
@@ -31,7 +36,7 @@ from tvtools.openmp import quiet_spin
 
 quiet_spin()  # before numba starts its OpenMP threads (tvtools/openmp.py)
 
-from numba import njit, prange  # noqa: E402
+from numba import get_num_threads, njit, prange  # noqa: E402
 
 TILE = 16
 
@@ -40,6 +45,12 @@ TILE = 16
 #: approximate functions; no nnan/ninf (NaN/Inf still compare as IEEE). The kernel
 #: tests bound the effect against the numpy references (tests/test_aeiflow_kernels.py).
 FAST = {"nsz", "arcp", "contract", "afn", "reassoc"}
+
+#: float32 constants of the vectorised inner loops of the AEI steps (float32 lanes: twice
+#: as many per vector as float64, and single-precision division and square root).
+F0 = np.float32(0.0)
+F1 = np.float32(1.0)
+SBIG = np.float32(3e38)
 
 
 # -- look-ups -----------------------------------------------------------------
@@ -474,43 +485,6 @@ def _irls1(k1, a, k2, b, lam, inv_c, u, v, eps2, n_irls):
     return v
 
 
-@njit(cache=True, parallel=True, fastmath=FAST)
-def _aei_pass_w(spans, count, coef, which, ux, uy, vx, vy, ox, oy, s, p1, p2, p3, p4, lam, inv_c, theta, eps2,
-                n_irls, row_change, row_total):
-    h, w = ux.shape
-    if which == 1:
-        ia, ib, io = 1, 7, 3   # own coefficients of r1, r2; the other flow's r1 index
-    else:
-        ia, ib, io = 3, 9, 1
-    for r in prange(h):
-        tr = r // TILE
-        buf = np.empty(w)
-        acc = 0.0
-        for k in range(count[tr]):
-            s0 = spans[tr, k, 0]
-            s1 = spans[tr, k, 1]
-            for c in range(s0, s1):
-                sv = s[r, c]
-                k1 = coef[r, c, 0] + coef[r, c, io] * ox[r, c] + coef[r, c, io + 1] * oy[r, c] + coef[r, c, 5] * sv
-                k2 = (coef[r, c, 6] + coef[r, c, io + 6] * ox[r, c] + coef[r, c, io + 7] * oy[r, c]
-                      + coef[r, c, 11] * sv)
-                x0 = ux[r, c]
-                y0 = uy[r, c]
-                nx, ny = _irls2(k1, coef[r, c, ia], coef[r, c, ia + 1], k2, coef[r, c, ib], coef[r, c, ib + 1], lam,
-                                inv_c, x0, y0, vx[r, c], vy[r, c], eps2, n_irls)
-                vx[r, c] = nx
-                vy[r, c] = ny
-                n1 = nx + theta * _div(p1, p2, r, c, h, w)
-                n2 = ny + theta * _div(p3, p4, r, c, h, w)
-                ch = (n1 - x0) * (n1 - x0) + (n2 - y0) * (n2 - y0)
-                ux[r, c] = n1
-                uy[r, c] = n2
-                buf[c] = ch
-                acc += ch
-            _row_tiles(buf, s0, s1, row_change, r)
-        row_total[r] = acc
-
-
 @njit(cache=True, parallel=True)
 def _aei_pass_s(spans, count, coef, w1x, w1y, w2x, w2y, us, vs, p1, p2, lam, inv_c, theta, eps2, n_irls,
                 row_change, row_total):
@@ -546,19 +520,267 @@ def _aei_pass_s(spans, count, coef, w1x, w1y, w2x, w2y, us, vs, p1, p2, lam, inv
         row_total[r] = acc
 
 
+# -- AEI: the w step, one parallel region per inner iteration ---------------------
+# The inner loops run over contiguous rows of separate float32 planes with
+# unsigned column indices (no negative-index wraparound), the boundary columns
+# peeled off and error_model="numpy" (no ZeroDivisionError branch: every divisor
+# is positive by construction), so that LLVM vectorises them. The pointwise
+# step, the TV step and the dual step of one iteration share one parallel
+# region: rows are cut into one band per thread; the dual step of a band's last
+# row needs the next band's first row after its TV step, which the band
+# recomputes (a halo row) from a snapshot of that row taken before the region,
+# and a band's first row reads the dual field of the row above from a snapshot
+# (its owner updates it in the same region). Same arithmetic in every band, so
+# the results do not depend on the thread count.
+
+@njit(cache=True, inline="always", fastmath=FAST, error_model="numpy")
+def _irls2_step(k1, a1, a2, k2, b1, b2, lam, inv_c, ux, uy, vx, vy, eps2):
+    """One step of :func:`_irls2` (no loop: the caller's column loop vectorises); in the
+    precision of its arguments (float32 in :func:`_w_row`)."""
+    z1 = k1 + a1 * vx + a2 * vy
+    z2 = k2 + b1 * vx + b2 * vy
+    o1 = F1 / math.sqrt(z1 * z1 + eps2)
+    o2 = lam / math.sqrt(z2 * z2 + eps2)
+    m11 = o1 * a1 * a1 + o2 * b1 * b1 + inv_c
+    m12 = o1 * a1 * a2 + o2 * b1 * b2
+    m22 = o1 * a2 * a2 + o2 * b2 * b2 + inv_c
+    f1 = -o1 * k1 * a1 - o2 * k2 * b1 + inv_c * ux
+    f2 = -o1 * k1 * a2 - o2 * k2 * b2 + inv_c * uy
+    det = m11 * m22 - m12 * m12
+    return (m22 * f1 - m12 * f2) / det, (m11 * f2 - m12 * f1) / det
+
+
+@njit(cache=True, inline="always", fastmath=FAST, error_model="numpy")
+def _w_irls(c, K1, A1, A2, K2, B1, B2, ux, uy, vx, vy, lam, inv_c, eps2, n_irls):
+    """Pointwise step at column c of a row: v <- the descent from v (rows of the planes)."""
+    if n_irls == 1:
+        nx, ny = _irls2_step(K1[c], A1[c], A2[c], K2[c], B1[c], B2[c], lam, inv_c, ux[c], uy[c], vx[c], vy[c], eps2)
+    else:
+        nx, ny = _irls2(K1[c], A1[c], A2[c], K2[c], B1[c], B2[c], lam, inv_c, ux[c], uy[c], vx[c], vy[c], eps2,
+                        n_irls)
+    vx[c] = nx
+    vy[c] = ny
+
+
+@njit(cache=True, inline="always", fastmath=FAST, error_model="numpy")
+def _w_tv(c, cl, lf, rt, up, dn, ux, uy, vx, vy, p1, p2, p2u, p3, p4, p4u, theta, buf):
+    """TV step u = v + theta div p at column c of a row (cl: the left neighbour's column;
+    lf, rt, up, dn: 1.0 where the left/right/upper/lower neighbour exists, else 0.0, the
+    divergence's boundary rule; p2u, p4u: the row above). buf[c] = the squared update."""
+    x0 = ux[c]
+    y0 = uy[c]
+    d1 = rt * p1[c] - lf * p1[cl] + dn * p2[c] - up * p2u[c]
+    d2 = rt * p3[c] - lf * p3[cl] + dn * p4[c] - up * p4u[c]
+    n1 = vx[c] + theta * d1
+    n2 = vy[c] + theta * d2
+    ux[c] = n1
+    uy[c] = n2
+    buf[c] = (n1 - x0) * (n1 - x0) + (n2 - y0) * (n2 - y0)
+
+
+@njit(cache=True, inline="always", fastmath=FAST, error_model="numpy")
+def _dual2_px(c, cr, rt, dn, u, un, v, vn, p1, p2, p3, p4, step, g):
+    """Chambolle's dual step (:func:`_dual_update`) of both components at column c
+    (cr: the right neighbour's column, rt/dn: 1.0 where it / the row below exists)."""
+    gx = rt * (u[cr] - u[c])
+    gy = dn * (un[c] - u[c])
+    hx = rt * (v[cr] - v[c])
+    hy = dn * (vn[c] - v[c])
+    sg = step / g[c]
+    ng = F1 + sg * math.sqrt(gx * gx + gy * gy)
+    nh = F1 + sg * math.sqrt(hx * hx + hy * hy)
+    p1[c] = (p1[c] + step * gx) / ng
+    p2[c] = (p2[c] + step * gy) / ng
+    p3[c] = (p3[c] + step * hx) / nh
+    p4[c] = (p4[c] + step * hy) / nh
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _w_row(r, h, w, spans, count, K1, A1, A2, K2, B1, B2, ux, uy, vx, vy, p1, p2, p2u, p3, p4, p4u, lam, inv_c,
+           theta, eps2, n_irls, buf):
+    """Pointwise and TV step of row r on its active spans (ux ... p4u: that row's arrays)."""
+    tr = r // TILE
+    up = F1 if r > 0 else F0
+    dn = F1 if r < h - 1 else F0
+    lam = np.float32(lam)
+    inv_c = np.float32(inv_c)
+    theta = np.float32(theta)
+    eps2 = np.float32(eps2)
+    k1 = K1[r]
+    a1 = A1[r]
+    a2 = A2[r]
+    k2 = K2[r]
+    b1 = B1[r]
+    b2 = B2[r]
+    one = np.uint64(1)
+    for k in range(count[tr]):
+        lo = spans[tr, k, 0]
+        hi = spans[tr, k, 1]
+        if n_irls == 1:
+            for c in range(np.uint64(lo), np.uint64(hi)):
+                _w_irls(c, k1, a1, a2, k2, b1, b2, ux, uy, vx, vy, lam, inv_c, eps2, 1)
+        else:
+            for c in range(np.uint64(lo), np.uint64(hi)):
+                _w_irls(c, k1, a1, a2, k2, b1, b2, ux, uy, vx, vy, lam, inv_c, eps2, n_irls)
+        if lo == 0:
+            _w_tv(np.uint64(0), np.uint64(0), F0, F1 if w > 1 else F0, up, dn, ux, uy, vx, vy, p1, p2, p2u, p3, p4,
+                  p4u, theta, buf)
+            lo = 1
+        if hi == w and hi > lo:
+            _w_tv(np.uint64(w - 1), np.uint64(w - 2), F1, F0, up, dn, ux, uy, vx, vy, p1, p2, p2u, p3, p4, p4u,
+                  theta, buf)
+            hi = w - 1
+        for c in range(np.uint64(lo), np.uint64(hi)):
+            _w_tv(c, c - one, F1, F1, up, dn, ux, uy, vx, vy, p1, p2, p2u, p3, p4, p4u, theta, buf)
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _dual2_row(r, h, w, spans, count, u, un, v, vn, p1, p2, p3, p4, step, g):
+    """Dual step of both components of row r on its active spans (un, vn: the row below)."""
+    tr = r // TILE
+    dn = F1 if r < h - 1 else F0
+    step = np.float32(step)
+    one = np.uint64(1)
+    for k in range(count[tr]):
+        lo = spans[tr, k, 0]
+        hi = spans[tr, k, 1]
+        if hi == w:
+            _dual2_px(np.uint64(w - 1), np.uint64(w - 1), F0, dn, u, un, v, vn, p1, p2, p3, p4, step, g)
+            hi = w - 1
+        for c in range(np.uint64(lo), np.uint64(hi)):
+            _dual2_px(c, c + one, F1, dn, u, un, v, vn, p1, p2, p3, p4, step, g)
+
+
+@njit(cache=True, inline="always")
+def _row_stats(buf, r, spans, count, row_change):
+    """Per-tile maxima of buf on row r's active spans into row_change[r]; returns the row's sum."""
+    tr = r // TILE
+    acc = 0.0
+    for k in range(count[tr]):
+        lo = spans[tr, k, 0]
+        hi = spans[tr, k, 1]
+        for t0 in range(lo, hi, TILE):
+            mx = 0.0
+            for c in range(t0, min(t0 + TILE, hi)):
+                mx = max(mx, buf[c])
+                acc += buf[c]
+            row_change[r, t0 // TILE] = mx
+    return acc
+
+
+@njit(cache=True, parallel=True, error_model="numpy")
+def _w_bands(bands, spans, count, K1, A1, A2, K2, B1, B2, ux, uy, vx, vy, p1, p2, p3, p4, halo, upsnap, lam, inv_c,
+             theta, eps2, n_irls, step, g, row_change, row_total):
+    """One inner iteration of the w step in one parallel region (see the section's comment):
+    band b owns rows bands[b] .. bands[b + 1] - 1; ``halo[b]`` holds the snapshot of the row
+    below it (ux, uy, vx, vy, p1 .. p4) and is updated in place, ``upsnap[b]`` p2, p4 of the
+    row above it."""
+    h, w = ux.shape
+    nb = bands.shape[0] - 1
+    for b in prange(nb):
+        r0 = bands[b]
+        r1 = bands[b + 1]
+        buf = np.empty(w)
+        last = r1 + 1 if r1 < h else r1
+        for r in range(r0, last):
+            if r == r1:
+                hx = halo[b]
+                _w_row(r, h, w, spans, count, K1, A1, A2, K2, B1, B2, hx[0], hx[1], hx[2], hx[3], hx[4], hx[5],
+                       p2[r - 1], hx[6], hx[7], p4[r - 1], lam, inv_c, theta, eps2, n_irls, buf)
+                continue
+            if r == r0 and r0 > 0:
+                q2u = upsnap[b, 0]
+                q4u = upsnap[b, 1]
+            else:
+                q2u = p2[max(r - 1, 0)]
+                q4u = p4[max(r - 1, 0)]
+            _w_row(r, h, w, spans, count, K1, A1, A2, K2, B1, B2, ux[r], uy[r], vx[r], vy[r], p1[r], p2[r], q2u,
+                   p3[r], p4[r], q4u, lam, inv_c, theta, eps2, n_irls, buf)
+            row_total[r] = _row_stats(buf, r, spans, count, row_change)
+        for r in range(r0, r1):
+            if r + 1 < r1:
+                un = ux[r + 1]
+                vn = uy[r + 1]
+            elif r1 < h:
+                un = halo[b, 0]
+                vn = halo[b, 1]
+            else:
+                un = ux[r]
+                vn = uy[r]
+            _dual2_row(r, h, w, spans, count, ux[r], un, uy[r], vn, p1[r], p2[r], p3[r], p4[r], step, g[r])
+
+
 @njit(cache=True)
-def aei_inner_w(coef, which, ux, uy, vx, vy, ox, oy, s, p1, p2, p3, p4, lam, inv_c, theta, tau, eps, n_irls,
-                n_iter, tol, tile_tol, active, g):
-    """Inner iterations for flow ``which`` (1: w1, 2: w2) with the other
-    flow (ox, oy) and s fixed: pointwise step (IRLS descent on the
-    eps-regularised L1, warm-started from v), TV step u = v + theta div p,
-    Chambolle dual step with TV weights ``g``. Returns (iterations,
-    tile-iterations visited)."""
+def _band_rows(h, nb):
+    """Row bounds of ``nb`` bands of (nearly) equal height (at most h bands)."""
+    nb = max(1, min(nb, h))
+    bands = np.empty(nb + 1, np.int64)
+    for b in range(nb + 1):
+        bands[b] = (b * h) // nb
+    return bands
+
+
+@njit(cache=True)
+def _snapshot(bands, ux, uy, vx, vy, p1, p2, p3, p4, halo, upsnap):
+    """The rows next to each band's boundary, before the region that updates them."""
+    h = ux.shape[0]
+    for b in range(bands.shape[0] - 1):
+        r1 = bands[b + 1]
+        if r1 < h:
+            halo[b, 0] = ux[r1]
+            halo[b, 1] = uy[r1]
+            halo[b, 2] = vx[r1]
+            halo[b, 3] = vy[r1]
+            halo[b, 4] = p1[r1]
+            halo[b, 5] = p2[r1]
+            halo[b, 6] = p3[r1]
+            halo[b, 7] = p4[r1]
+        r0 = bands[b]
+        if r0 > 0:
+            upsnap[b, 0] = p2[r0 - 1]
+            upsnap[b, 1] = p4[r0 - 1]
+
+
+@njit(cache=True, parallel=True)
+def _w_planes(coef, which, ox, oy, s, K1, A1, A2, K2, B1, B2):
+    """The w step's data terms as planes: r1 ~ K1 + A1 wx + A2 wy, r2 ~ K2 + B1 wx + B2 wy
+    for flow ``which`` with the other flow (ox, oy) and s fixed (from :func:`aei_linearise`'s coef)."""
+    h, w = s.shape
+    if which == 1:
+        ia, ib, io = 1, 7, 3   # own coefficients of r1, r2; the other flow's r1 index
+    else:
+        ia, ib, io = 3, 9, 1
+    for r in prange(h):
+        for c in range(w):
+            sv = s[r, c]
+            K1[r, c] = coef[r, c, 0] + coef[r, c, io] * ox[r, c] + coef[r, c, io + 1] * oy[r, c] + coef[r, c, 5] * sv
+            K2[r, c] = (coef[r, c, 6] + coef[r, c, io + 6] * ox[r, c] + coef[r, c, io + 7] * oy[r, c]
+                        + coef[r, c, 11] * sv)
+            A1[r, c] = coef[r, c, ia]
+            A2[r, c] = coef[r, c, ia + 1]
+            B1[r, c] = coef[r, c, ib]
+            B2[r, c] = coef[r, c, ib + 1]
+
+
+@njit(cache=True)
+def _aei_inner_w(coef, which, ux, uy, vx, vy, ox, oy, s, p1, p2, p3, p4, lam, inv_c, theta, tau, eps, n_irls,
+                 n_iter, tol, tile_tol, active, g, nthreads):
     h, w = ux.shape
     row_change = np.zeros((h, active.shape[1]))
     row_total = np.zeros(h)
     step = tau / theta
     eps2 = eps * eps
+    K1 = np.empty((h, w), np.float32)
+    A1 = np.empty((h, w), np.float32)
+    A2 = np.empty((h, w), np.float32)
+    K2 = np.empty((h, w), np.float32)
+    B1 = np.empty((h, w), np.float32)
+    B2 = np.empty((h, w), np.float32)
+    _w_planes(coef, which, ox, oy, s, K1, A1, A2, K2, B1, B2)
+    bands = _band_rows(h, nthreads)
+    nb = bands.shape[0] - 1
+    halo = np.zeros((nb, 8, w), np.float32)
+    upsnap = np.zeros((nb, 2, w), np.float32)
     visited = 0
     it = 0
     while it < n_iter:
@@ -569,13 +791,25 @@ def aei_inner_w(coef, which, ux, uy, vx, vy, ox, oy, s, p1, p2, p3, p4, lam, inv
             break
         visited += n
         spans, count = _spans(active, w)
-        _aei_pass_w(spans, count, coef, which, ux, uy, vx, vy, ox, oy, s, p1, p2, p3, p4, lam, inv_c, theta, eps2,
-                    n_irls, row_change, row_total)
-        _dual_pass2(spans, count, ux, uy, p1, p2, p3, p4, step, g)
+        _snapshot(bands, ux, uy, vx, vy, p1, p2, p3, p4, halo, upsnap)
+        _w_bands(bands, spans, count, K1, A1, A2, K2, B1, B2, ux, uy, vx, vy, p1, p2, p3, p4, halo, upsnap, lam,
+                 inv_c, theta, eps2, n_irls, step, g, row_change, row_total)
         it += 1
         if _finish_iteration(row_change, row_total, active, tile_tol, h, w) < tol * tol:
             break
     return it, visited
+
+
+def aei_inner_w(coef, which, ux, uy, vx, vy, ox, oy, s, p1, p2, p3, p4, lam, inv_c, theta, tau, eps, n_irls,
+                n_iter, tol, tile_tol, active, g):
+    """Inner iterations for flow ``which`` (1: w1, 2: w2) with the other
+    flow (ox, oy) and s fixed: pointwise step (IRLS descent on the
+    eps-regularised L1, warm-started from v), TV step u = v + theta div p,
+    Chambolle dual step with TV weights ``g``; one parallel region per
+    iteration, one band of rows per Numba thread. Returns (iterations,
+    tile-iterations visited)."""
+    return _aei_inner_w(coef, which, ux, uy, vx, vy, ox, oy, s, p1, p2, p3, p4, lam, inv_c, theta, tau, eps, n_irls,
+                        n_iter, tol, tile_tol, active, g, get_num_threads())
 
 
 @njit(cache=True)
@@ -852,40 +1086,183 @@ def _s_search(tab, u, inv_c):
     return best
 
 
-@njit(cache=True, parallel=True, fastmath=FAST)
-def _aei_pass_s_search(spans, count, table, us, vs, p1, p2, inv_c, theta, row_change, row_total):
-    h, w = us.shape
+# -- AEI: the s step with the exact tabulated data term, one parallel region per inner iteration --
+# As the w step above: bands of rows with a halo row, unsigned column indices; the search
+# runs over the grid segments in the outer loop and over a row's pixels in the inner one
+# (vectorised), on the table transposed into (K + 1) planes.
+
+@njit(cache=True, parallel=True)
+def _table_planes(table, planes):
+    """planes[k, r, c] = table[r, c, k]."""
+    h, w, nk1 = table.shape
     for r in prange(h):
-        tr = r // TILE
+        for c in range(w):
+            for k in range(nk1):
+                planes[k, r, c] = table[r, c, k]
+
+
+@njit(cache=True, inline="always", fastmath=FAST, error_model="numpy")
+def _s_segment(c, t0, t1, us, best, bestv, a, bnd, nk, c_inv, half):
+    """One segment [a, bnd] of :func:`_s_search` at column c (t0, t1: the planes' rows of its ends)."""
+    u = us[c]
+    lo = t0[c]
+    slope = (t1[c] - lo) * nk
+    s = min(max(u - slope * c_inv, a), bnd)
+    d = s - u
+    v = lo + slope * (s - a) + half * d * d
+    take = v < bestv[c]
+    bestv[c] = v if take else bestv[c]
+    best[c] = s if take else best[c]
+
+
+@njit(cache=True, inline="always", fastmath=FAST, error_model="numpy")
+def _s_tv(c, cl, lf, rt, up, dn, us, vs, best, p1, p2, p2u, theta, buf):
+    """v = the search's minimiser; TV step u = clip(v + theta div p, 0, 1) at column c (as :func:`_w_tv`)."""
+    x0 = us[c]
+    v = best[c]
+    d = rt * p1[c] - lf * p1[cl] + dn * p2[c] - up * p2u[c]
+    n = min(F1, max(F0, v + theta * d))
+    vs[c] = v
+    us[c] = n
+    buf[c] = (n - x0) * (n - x0)
+
+
+@njit(cache=True, inline="always", fastmath=FAST, error_model="numpy")
+def _s_plain(c, us, vs, best, buf):
+    """theta = 0 (no TV on s): u = v."""
+    x0 = us[c]
+    v = best[c]
+    vs[c] = v
+    us[c] = v
+    buf[c] = (v - x0) * (v - x0)
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _s_row(r, h, w, spans, count, planes, us, vs, p1, p2, p2u, inv_c, theta, buf, best, bestv):
+    tr = r // TILE
+    up = F1 if r > 0 else F0
+    dn = F1 if r < h - 1 else F0
+    nk = planes.shape[0] - 1
+    nkf = np.float32(nk)
+    c_inv = np.float32(1.0 / inv_c)
+    half = np.float32(0.5 * inv_c)
+    theta = np.float32(theta)
+    dk = 1.0 / nk
+    one = np.uint64(1)
+    for k in range(count[tr]):
+        lo = spans[tr, k, 0]
+        hi = spans[tr, k, 1]
+        for c in range(np.uint64(lo), np.uint64(hi)):
+            best[c] = F0
+            bestv[c] = SBIG
+        for j in range(nk):
+            t0 = planes[j, r]
+            t1 = planes[j + 1, r]
+            a = np.float32(j * dk)
+            bnd = np.float32((j + 1) * dk)
+            for c in range(np.uint64(lo), np.uint64(hi)):
+                _s_segment(c, t0, t1, us, best, bestv, a, bnd, nkf, c_inv, half)
+        if theta > 0:
+            if lo == 0:
+                _s_tv(np.uint64(0), np.uint64(0), F0, F1 if w > 1 else F0, up, dn, us, vs, best, p1, p2, p2u, theta,
+                      buf)
+                lo = 1
+            if hi == w and hi > lo:
+                _s_tv(np.uint64(w - 1), np.uint64(w - 2), F1, F0, up, dn, us, vs, best, p1, p2, p2u, theta, buf)
+                hi = w - 1
+            for c in range(np.uint64(lo), np.uint64(hi)):
+                _s_tv(c, c - one, F1, F1, up, dn, us, vs, best, p1, p2, p2u, theta, buf)
+        else:
+            for c in range(np.uint64(lo), np.uint64(hi)):
+                _s_plain(c, us, vs, best, buf)
+
+
+@njit(cache=True, inline="always", fastmath=FAST, error_model="numpy")
+def _dual1_px(c, cr, rt, dn, u, un, p1, p2, step, g):
+    """Chambolle's dual step (:func:`_dual_update`) at column c (as :func:`_dual2_px`)."""
+    gx = rt * (u[cr] - u[c])
+    gy = dn * (un[c] - u[c])
+    ng = F1 + step / g[c] * math.sqrt(gx * gx + gy * gy)
+    p1[c] = (p1[c] + step * gx) / ng
+    p2[c] = (p2[c] + step * gy) / ng
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _dual1_row(r, h, w, spans, count, u, un, p1, p2, step, g):
+    tr = r // TILE
+    dn = F1 if r < h - 1 else F0
+    step = np.float32(step)
+    one = np.uint64(1)
+    for k in range(count[tr]):
+        lo = spans[tr, k, 0]
+        hi = spans[tr, k, 1]
+        if hi == w:
+            _dual1_px(np.uint64(w - 1), np.uint64(w - 1), F0, dn, u, un, p1, p2, step, g)
+            hi = w - 1
+        for c in range(np.uint64(lo), np.uint64(hi)):
+            _dual1_px(c, c + one, F1, dn, u, un, p1, p2, step, g)
+
+
+@njit(cache=True, parallel=True, error_model="numpy")
+def _s_bands(bands, spans, count, planes, us, vs, p1, p2, halo, upsnap, inv_c, theta, step, g, row_change, row_total):
+    """One inner iteration of the s search step in one parallel region (as :func:`_w_bands`;
+    ``halo[b]``: us, vs, p1, p2 of the row below band b, ``upsnap[b, 0]``: p2 of the row above)."""
+    h, w = us.shape
+    nb = bands.shape[0] - 1
+    for b in prange(nb):
+        r0 = bands[b]
+        r1 = bands[b + 1]
         buf = np.empty(w)
-        acc = 0.0
-        for k in range(count[tr]):
-            s0 = spans[tr, k, 0]
-            s1 = spans[tr, k, 1]
-            for c in range(s0, s1):
-                x0 = us[r, c]
-                v = _s_search(table[r, c], x0, inv_c)
-                vs[r, c] = v
-                if theta > 0:
-                    n = min(1.0, max(0.0, v + theta * _div(p1, p2, r, c, h, w)))
+        best = np.empty(w, np.float32)
+        bestv = np.empty(w, np.float32)
+        last = r1 + 1 if r1 < h and theta > 0 else r1
+        for r in range(r0, last):
+            if r == r1:
+                hx = halo[b]
+                _s_row(r, h, w, spans, count, planes, hx[0], hx[1], hx[2], hx[3], p2[r - 1], inv_c, theta, buf, best,
+                       bestv)
+                continue
+            q2u = upsnap[b, 0] if r == r0 and r0 > 0 else p2[max(r - 1, 0)]
+            _s_row(r, h, w, spans, count, planes, us[r], vs[r], p1[r], p2[r], q2u, inv_c, theta, buf, best, bestv)
+            row_total[r] = _row_stats(buf, r, spans, count, row_change)
+        if theta > 0:
+            for r in range(r0, r1):
+                if r + 1 < r1:
+                    un = us[r + 1]
+                elif r1 < h:
+                    un = halo[b, 0]
                 else:
-                    n = v
-                ch = (n - x0) * (n - x0)
-                us[r, c] = n
-                buf[c] = ch
-                acc += ch
-            _row_tiles(buf, s0, s1, row_change, r)
-        row_total[r] = acc
+                    un = us[r]
+                _dual1_row(r, h, w, spans, count, us[r], un, p1[r], p2[r], step, g[r])
 
 
 @njit(cache=True)
-def aei_inner_s_search(table, us, vs, p1, p2, inv_c, theta, tau, n_iter, tol, tile_tol, active, g):
-    """Inner iterations for s with the exact tabulated data term (see
-    :func:`aei_s_table`); otherwise as :func:`aei_inner_s`."""
+def _snapshot1(bands, us, vs, p1, p2, halo, upsnap):
+    h = us.shape[0]
+    for b in range(bands.shape[0] - 1):
+        r1 = bands[b + 1]
+        if r1 < h:
+            halo[b, 0] = us[r1]
+            halo[b, 1] = vs[r1]
+            halo[b, 2] = p1[r1]
+            halo[b, 3] = p2[r1]
+        r0 = bands[b]
+        if r0 > 0:
+            upsnap[b, 0] = p2[r0 - 1]
+
+
+@njit(cache=True)
+def _aei_inner_s_search(table, us, vs, p1, p2, inv_c, theta, tau, n_iter, tol, tile_tol, active, g, nthreads):
     h, w = us.shape
     row_change = np.zeros((h, active.shape[1]))
     row_total = np.zeros(h)
     step = tau / theta if theta > 0 else 0.0
+    planes = np.empty((table.shape[2], h, w), np.float32)
+    _table_planes(table, planes)
+    bands = _band_rows(h, nthreads)
+    nb = bands.shape[0] - 1
+    halo = np.zeros((nb, 4, w), np.float32)
+    upsnap = np.zeros((nb, 1, w), np.float32)
     visited = 0
     it = 0
     while it < n_iter:
@@ -896,10 +1273,19 @@ def aei_inner_s_search(table, us, vs, p1, p2, inv_c, theta, tau, n_iter, tol, ti
             break
         visited += n
         spans, count = _spans(active, w)
-        _aei_pass_s_search(spans, count, table, us, vs, p1, p2, inv_c, theta, row_change, row_total)
-        if theta > 0:
-            _dual_pass1(spans, count, us, p1, p2, step, g)
+        _snapshot1(bands, us, vs, p1, p2, halo, upsnap)
+        _s_bands(bands, spans, count, planes, us, vs, p1, p2, halo, upsnap, inv_c, theta, step, g, row_change,
+                 row_total)
         it += 1
         if _finish_iteration(row_change, row_total, active, tile_tol, h, w) < tol * tol:
             break
     return it, visited
+
+
+def aei_inner_s_search(table, us, vs, p1, p2, inv_c, theta, tau, n_iter, tol, tile_tol, active, g):
+    """Inner iterations for s with the exact tabulated data term (see
+    :func:`aei_s_table`; the pointwise step is :func:`_s_search` at every
+    pixel); otherwise as :func:`aei_inner_s`; one parallel region per
+    iteration, as :func:`aei_inner_w`."""
+    return _aei_inner_s_search(table, us, vs, p1, p2, inv_c, theta, tau, n_iter, tol, tile_tol, active, g,
+                               get_num_threads())

@@ -255,7 +255,8 @@ def aei_flow(short1, long, short2, *, tau1: float = 0.0, tau2: float = 0.0, long
              lam: float | None = None, theta: float | None = None, levels: int | None = None,
              factor: float | None = None, max_motion: float | None = None, warps: int | None = None,
              iterations: int | None = None, tol: float | None = None, s_step: str | None = None,
-             edge: float | None = None, threads: int | None = None, backend: str = "numba") -> AEIFlow:
+             edge: float | None = None, occ_refine: bool | None = None, threads: int | None = None,
+             backend: str = "numba") -> AEIFlow:
     """Motion fields and occlusion timing from alternate exposure images
     (Sellent, Eisemann, Goldluecke, Cremers, Magnor).
 
@@ -298,6 +299,12 @@ def aei_flow(short1, long, short2, *, tau1: float = 0.0, tau2: float = 0.0, long
         Pointwise step of s: exact minimisation of the (not linearised)
         data term over a grid of s values refined between grid points, or
         the paper's descent on the linearised, regularised L1.
+    occ_refine : bool
+        The occlusion post-pass after the solve (default: on in ``accurate``
+        only; :mod:`tvtools.aeiflow.occlusion_refine`): fills the unseen part
+        of each path, re-decides the tiles where the forward field fails the
+        photometric test by Eq. 13, verified geodesic fill; skipped when a
+        gap exceeds 0.05 long exposures.
     threads : int, optional
         Numba threads, at most (default: :func:`auto_threads`; as for :func:`tvl1_flow`).
 
@@ -319,7 +326,7 @@ def aei_flow(short1, long, short2, *, tau1: float = 0.0, tau2: float = 0.0, long
         raise InputError(f"the long image's gain factor must be positive, got {long_gain}")
     p = _params("aei", preset, dict(alpha=alpha, beta=beta, lam=lam, theta=theta, levels=levels, factor=factor,
                                      max_motion=max_motion, warps=warps, iterations=iterations, tol=tol,
-                                     s_step=s_step, edge=edge))
+                                     s_step=s_step, edge=edge, occ_refine=occ_refine))
     if p.s_step not in ("search", "descent"):
         raise InputError(f"s_step must be search or descent, got {p.s_step!r}")
     (a, b, c), _, _ = normalise(a, b * np.float32(long_gain), c)
@@ -328,7 +335,13 @@ def aei_flow(short1, long, short2, *, tau1: float = 0.0, tau2: float = 0.0, long
     w1 = np.nan_to_num(np.stack([st.w1x, st.w1y], axis=-1))
     w2 = np.nan_to_num(np.stack([st.w2x, st.w2y], axis=-1))
     s = np.clip(np.nan_to_num(st.s, nan=0.5), 0, 1)
-    fw, bw = _morph.morph_fields(a, c, w1, w2, s, float(tau1), float(tau2))
+    if p.occ_refine:
+        from .occlusion_refine import refine
+
+        with _threads(threads):
+            w1, w2, s, fw, bw = refine(a, b, c, w1, w2, s, float(tau1), float(tau2), p, kernels=backend)
+    else:
+        fw, bw = _morph.morph_fields(a, c, w1, w2, s, float(tau1), float(tau2))
     return AEIFlow(w1, w2, s, fw, bw, float(tau1), float(tau2), p, info, float(long_gain))
 
 

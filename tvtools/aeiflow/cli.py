@@ -462,7 +462,7 @@ def run_tvl1(o: Options) -> None:
         for k, a, b in pairs:
             t0 = time.perf_counter()
             flow, info = tvl1_flow(a.data, b.data, preset=o.preset, threads=o.threads, return_info=True,
-                                   **{key: v for key, v in o.solver.items() if key not in ("beta", "lam", "s_step")})
+                                   **{key: v for key, v in o.solver.items() if key not in ("beta", "lam", "s_step", "occ_refine")})
             log(f"pair {k}: {time.perf_counter() - t0:.2f} s, "
                 f"{100 * info.visited_fraction:.0f}% of tile-iterations visited")
             emit_fields(k, single, {"flow": flow, "forward": flow}, {"forward": flow}, o, collected)
@@ -513,6 +513,9 @@ def parse_floats(text: str | None, what: str, count: int | None = None) -> list[
 @click.option("--edge", type=float, default=None,
               help="Edge weighting of the TV, exp(-A |grad I|^0.8) (0: plain TV; aei: w1 on I1's edges, w2 on I2's, "
                    "where the gap is <= 0.05, default 3 in fast and balanced, 0 in accurate and paper; tvl1: default 5).")
+@click.option("--occ-refine/--no-occ-refine", default=None,
+              help="aei: the occlusion post-pass after the solve (default: on in accurate only; skipped when a gap "
+                   "exceeds 0.05 long exposures).")
 @click.option("--gaps", default=None, metavar="T1,T2",
               help="aei: gaps before and after the long exposure in units of it (default: from metadata, else 0).")
 @click.option("--gain", default="auto", show_default=True, metavar="auto|metadata|match|none|K",
@@ -535,7 +538,7 @@ def parse_floats(text: str | None, what: str, count: int | None = None) -> list[
 @click.option("--threads", type=int, default=None, help="Numba threads, at most (default: all cores; per pyramid level one where a timed warp shows it is faster).")
 @common_options
 def cli(inputs, input_, output, mode, preset, alpha, beta, lam, theta, levels, factor, max_motion, warps, iterations,
-        tol, s_step, edge, gaps, gain, linear, flo, png, png_field, arrows, max_flow, interpolate, times,
+        tol, s_step, edge, occ_refine, gaps, gain, linear, flo, png, png_field, arrows, max_flow, interpolate, times,
         no_occlusion, frames_output, format_, threads, quiet, debug):
     """Estimate motion fields w1, w2 and occlusion times s from a short, a
     long and a short exposure (Sellent et al.), or two-frame TV-L1 flow."""
@@ -568,7 +571,7 @@ def cli(inputs, input_, output, mode, preset, alpha, beta, lam, theta, levels, f
         raise UserError("--gaps must be >= 0")
     solver = {k: v for k, v in dict(alpha=alpha, beta=beta, lam=lam, theta=theta, levels=levels, factor=factor,
                                     max_motion=max_motion, warps=warps, iterations=iterations, tol=tol,
-                                    s_step=s_step, edge=edge).items() if v is not None}
+                                    s_step=s_step, edge=edge, occ_refine=occ_refine).items() if v is not None}
     o = Options(inputs=inputs, mode=mode, output=output, flo=flo, png=png, png_field=png_field, arrows=arrows,
                 max_flow=max_flow, interpolate=interpolate, times=parse_floats(times, "--times"),
                 occlusion=not no_occlusion, frames_output=frames_output, format=format_, preset=preset,

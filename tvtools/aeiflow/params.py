@@ -114,6 +114,13 @@ class Params:
         Half-width of the no-motion test's window (px).
     static_warps : bool
         Also apply the no-motion test after every warp.
+    occ_refine : bool
+        AEI: the occlusion post-pass after the solve
+        (:func:`tvtools.aeiflow.occlusion_refine.refine`: the unseen part of
+        a path takes the seen one's motion, tiles of photometrically failing
+        pixels re-decided by Eq. 13 among the surrounding motions, a verified
+        geodesic fill); only with gaps <= 0.05 long exposures (the
+        ``accurate`` preset; docs/AEIFLOW.md "Occlusion post-pass").
     """
 
     alpha: float = 0.01
@@ -150,6 +157,7 @@ class Params:
     static_radius: int = 2
     static_warps: bool = False
     edge_gap: float = 0.05
+    occ_refine: bool = False
 
     def replace(self, **changes) -> Params:
         return dataclasses.replace(self, **{k: v for k, v in changes.items() if v is not None})
@@ -204,7 +212,8 @@ AEI_PRESETS = {
     "balanced": Params(warps=5, iterations=10, irls=1, s_grid=8, tol=0.005, level_tol=0.003, tile_tol=0.003,
                        edge=3.0, **_STATIC),
     "accurate": Params(warps=10, iterations=20, irls=4, spacing=0.5, tol=0.0005, level_tol=0.0005,
-                       tile_tol=2e-4, fuse=0.8, fuse_cap=0.02, static_test=0.4, static_warps=True),
+                       tile_tol=2e-4, fuse=0.8, fuse_cap=0.02, static_test=0.4, static_warps=True,
+                       occ_refine=True),
     "paper": Params(levels=5, warps=10, iterations=10, tol=0.0, level_tol=0.0, tile_tol=-1.0, s_step="descent"),
 }
 

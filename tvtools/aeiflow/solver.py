@@ -116,8 +116,9 @@ class ThreadTuner:
     and uses ``n``, so that on an idle machine the finest, costliest level
     pays no single-threaded warp; the level after that probes again.
     Results do not depend on the thread count (the parallel loops write
-    disjoint rows and reduce per row). ``n`` <= 1 or the numpy backend:
-    nothing to choose.
+    disjoint rows and reduce per row; the banded w and s iterations
+    recompute each band's halo row with the same arithmetic as its owner).
+    ``n`` <= 1 or the numpy backend: nothing to choose.
     """
 
     CLEAR = 0.75
@@ -365,7 +366,15 @@ def _table_min(table: np.ndarray) -> np.ndarray:
     return cur
 
 
-def _static_test(st: AEIState, table: np.ndarray, zero: np.ndarray, active, p: Params) -> int:
+def _window_sum(a: np.ndarray, p: Params) -> np.ndarray:
+    """The no-motion test's window mean (2 ``static_radius`` + 1)^2, replicated border."""
+    from scipy.ndimage import uniform_filter
+
+    return uniform_filter(a, 2 * p.static_radius + 1, mode="nearest")
+
+
+def _static_test(st: AEIState, table: np.ndarray, zero: np.ndarray, active, p: Params,
+                 zero_sum: np.ndarray | None = None) -> int:
     """Where no motion explains the three images better than the current
     flows, take no motion: the aliasing guard for repeated patterns (the
     coarse levels of ``fence`` give the static background the bars' motion,
@@ -374,12 +383,13 @@ def _static_test(st: AEIState, table: np.ndarray, zero: np.ndarray, active, p: P
     Each pair's score is its data term at its best s, summed over a
     (2 ``static_radius`` + 1)^2 window; the pixels of the active tiles whose
     zero score is below ``static_test`` times the current one take
-    w1 = w2 = 0 (s unchanged). Returns the number of pixels changed."""
-    from scipy.ndimage import uniform_filter
-
-    size = 2 * p.static_radius + 1
+    w1 = w2 = 0 (s unchanged). ``zero_sum``: :func:`_window_sum` of ``zero``
+    when the caller has it (it is fixed per level). Returns the number of
+    pixels changed."""
     cur = _table_min(table)
-    take = uniform_filter(zero, size, mode="nearest") < p.static_test * uniform_filter(cur, size, mode="nearest")
+    if zero_sum is None:
+        zero_sum = _window_sum(zero, p)
+    take = zero_sum < p.static_test * _window_sum(cur, p)
     h, w = zero.shape
     take &= np.repeat(np.repeat(active.astype(bool), TILE, 0), TILE, 1)[:h, :w]
     take &= (st.w1x != 0) | (st.w1y != 0) | (st.w2x != 0) | (st.w2y != 0)
@@ -437,9 +447,10 @@ def solve_aei(i1: np.ndarray, blur: np.ndarray, i2: np.ndarray, tau1: float, tau
         static = p.static_test > 0 and search and lev < len(sizes) - 1
         if static:
             zero = static_score(py1[lev], py2[lev], bl, p.s_grid, p.lam, p.eps)
+            zero_sum = _window_sum(zero, p)
             K.aei_s_table(img1, img2, bl, st.w1x, st.w1y, st.w2x, st.w2y, tau1, tau2, p.spacing, p.lam, p.eps,
                           active, table)
-            stats.static = _static_test(st, table, zero, active, p)
+            stats.static = _static_test(st, table, zero, active, p, zero_sum)
         v1x, v1y, v2x, v2y, vs = (a.copy() for a in st.arrays())
         tuner.level(p.warps)
         for wi in range(p.warps):
@@ -465,7 +476,7 @@ def solve_aei(i1: np.ndarray, blur: np.ndarray, i2: np.ndarray, tau1: float, tau
                 it3, vis3 = K.aei_inner_s(coef, st.w1x, st.w1y, st.w2x, st.w2y, st.s, vs, *ds, p.lam, inv_cs,
                                           theta_s, p.tau, p.eps, p.irls, p.iterations, p.tol, p.tile_tol, a3, gs)
             if static and p.static_warps:
-                n_st = _static_test(st, table, zero, active, p)  # table: this warp's, of the current flows
+                n_st = _static_test(st, table, zero, active, p, zero_sum)  # table: this warp's, of the current flows
                 if n_st:
                     for src, dst in zip(st.arrays()[:4], (v1x, v1y, v2x, v2y), strict=True):
                         dst[...] = src
