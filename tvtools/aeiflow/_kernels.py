@@ -20,10 +20,13 @@ Every kernel has a plain numpy counterpart of the same name in
   reference iteration). Frozen tiles keep their values and act as boundary
   conditions for their active neighbours;
 * the AEI w and s inner iterations (:func:`aei_inner_w`,
-  :func:`aei_inner_s_search`) run their pointwise, TV and dual steps in
+  :func:`aei_inner_s_search`) and the two-frame TV-L1 iteration
+  (:func:`tvl1_inner`) run their pointwise, TV and dual steps in
   float32 arithmetic over contiguous rows, vectorised, one parallel region
   per iteration (see the comment above :func:`_irls2_step`); the kernel
-  tests bound the difference to the float64 references.
+  tests bound the difference to the float64 references;
+* :func:`median5` (the two-frame solver's 5x5 median) has no counterpart of
+  its own: its reference is :func:`median_filter` with radius 2 (same values).
 """
 
 from __future__ import annotations
@@ -137,16 +140,35 @@ def _bspline_taps(x, n):
     return i - 1, w0, w1, w2, w3
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, parallel=True, error_model="numpy")
 def warp3_cubic(coef3, fx, fy, out):
     """Cubic B-spline warp of the 3 channels: ``coef3`` holds each channel's
     spline coefficients (``scipy.ndimage.spline_filter``, order 3);
-    ``out[r, c, :]`` = the spline at (c + fx, r + fy), coordinates clamped."""
+    ``out[r, c, :]`` = the spline at (c + fx, r + fy), coordinates clamped.
+    Where all 4 x 4 taps lie inside the image (nearly everywhere) the taps are
+    read without clamping, the 3 channels in one pass over them."""
     h, w = fx.shape
     for r in prange(h):
         for c in range(w):
             cx, a0, a1, a2, a3 = _bspline_taps(c + fx[r, c], w)
             ry, b0, b1, b2, b3 = _bspline_taps(r + fy[r, c], h)
+            if cx >= 0 and cx + 3 <= w - 1 and ry >= 0 and ry + 3 <= h - 1:
+                s0 = 0.0
+                s1 = 0.0
+                s2 = 0.0
+                for j in range(4):
+                    wy = b0 if j == 0 else (b1 if j == 1 else (b2 if j == 2 else b3))
+                    row = coef3[ry + j]
+                    t0 = (a0 * row[cx, 0] + a1 * row[cx + 1, 0] + a2 * row[cx + 2, 0] + a3 * row[cx + 3, 0])
+                    t1 = (a0 * row[cx, 1] + a1 * row[cx + 1, 1] + a2 * row[cx + 2, 1] + a3 * row[cx + 3, 1])
+                    t2 = (a0 * row[cx, 2] + a1 * row[cx + 1, 2] + a2 * row[cx + 2, 2] + a3 * row[cx + 3, 2])
+                    s0 += wy * t0
+                    s1 += wy * t1
+                    s2 += wy * t2
+                out[r, c, 0] = s0
+                out[r, c, 1] = s1
+                out[r, c, 2] = s2
+                continue
             for k in range(3):
                 acc = 0.0
                 for j in range(4):
@@ -273,19 +295,6 @@ def _dual_update(u, p1, p2, r, c, h, w, step, g):
 
 
 @njit(cache=True, parallel=True, fastmath=FAST)
-def _dual_pass2(spans, count, u1, u2, p11, p12, p21, p22, step, g):
-    """Dual update of a two-component field on the active spans."""
-    h, w = u1.shape
-    for r in prange(h):
-        tr = r // TILE
-        for k in range(count[tr]):
-            for c in range(spans[tr, k, 0], spans[tr, k, 1]):
-                gg = g[r, c]
-                _dual_update(u1, p11, p12, r, c, h, w, step, gg)
-                _dual_update(u2, p21, p22, r, c, h, w, step, gg)
-
-
-@njit(cache=True, parallel=True, fastmath=FAST)
 def _dual_pass1(spans, count, u, p1, p2, step, g):
     h, w = u.shape
     for r in prange(h):
@@ -293,72 +302,6 @@ def _dual_pass1(spans, count, u, p1, p2, step, g):
         for k in range(count[tr]):
             for c in range(spans[tr, k, 0], spans[tr, k, 1]):
                 _dual_update(u, p1, p2, r, c, h, w, step, g[r, c])
-
-
-# -- two-frame TV-L1: thresholding step + TV step --------------------------------
-
-@njit(cache=True, parallel=True, fastmath=FAST)
-def _tvl1_pass_a(spans, count, rho_c, gx, gy, u1, u2, p11, p12, p21, p22, lt, theta, row_change, row_total):
-    h, w = u1.shape
-    for r in prange(h):
-        tr = r // TILE
-        buf = np.empty(w)
-        acc = 0.0
-        for k in range(count[tr]):
-            s0 = spans[tr, k, 0]
-            s1 = spans[tr, k, 1]
-            for c in range(s0, s1):
-                a = gx[r, c]
-                b = gy[r, c]
-                x1 = u1[r, c]
-                x2 = u2[r, c]
-                rho = rho_c[r, c] + a * x1 + b * x2
-                # Zach's thresholding, branch-free: v = u + t grad, t = clip(-rho / |grad|^2, -lt, lt)
-                t = min(max(-rho / (a * a + b * b + 1e-12), -lt), lt)
-                n1 = x1 + t * a + theta * _div(p11, p12, r, c, h, w)
-                n2 = x2 + t * b + theta * _div(p21, p22, r, c, h, w)
-                ch = (n1 - x1) * (n1 - x1) + (n2 - x2) * (n2 - x2)
-                u1[r, c] = n1
-                u2[r, c] = n2
-                buf[c] = ch
-                acc += ch
-            _row_tiles(buf, s0, s1, row_change, r)
-        row_total[r] = acc
-
-
-@njit(cache=True)
-def tvl1_inner(rho_c, gx, gy, u1, u2, p11, p12, p21, p22, lt, theta, tau, n_iter, tol, tile_tol, active, g):
-    """The inner iterations of one warp of two-frame TV-L1 (Zach et al.).
-
-    The data term is linearised: rho(u) = rho_c + gx u1 + gy u2. Each
-    iteration: thresholding step v = TH(u) (closed form with weight
-    ``lt`` = theta / alpha), TV step u = v + theta div p, dual step
-    p <- (p + tau/theta grad u) / (1 + tau/theta |grad u| / g). Stops after
-    ``n_iter`` iterations or when the mean squared update falls below
-    ``tol**2``. ``active`` (uint8 tiles) is updated in place. Returns
-    (iterations done, tile-iterations visited).
-    """
-    h, w = u1.shape
-    row_change = np.zeros((h, active.shape[1]))
-    row_total = np.zeros(h)
-    step = tau / theta
-    visited = 0
-    it = 0
-    while it < n_iter:
-        if tile_tol < 0:
-            active[:, :] = 1
-        n = _count(active)
-        if n == 0:
-            break
-        visited += n
-        spans, count = _spans(active, w)
-        _tvl1_pass_a(spans, count, rho_c, gx, gy, u1, u2, p11, p12, p21, p22, lt, theta, row_change, row_total)
-        _dual_pass2(spans, count, u1, u2, p11, p12, p21, p22, step, g)
-        it += 1
-        mean = _finish_iteration(row_change, row_total, active, tile_tol, h, w)
-        if mean < tol * tol:
-            break
-    return it, visited
 
 
 # -- AEI: linearisation of the data terms ----------------------------------------
@@ -812,6 +755,166 @@ def aei_inner_w(coef, which, ux, uy, vx, vy, ox, oy, s, p1, p2, p3, p4, lam, inv
                         n_iter, tol, tile_tol, active, g, get_num_threads())
 
 
+# -- two-frame TV-L1: thresholding step + TV step + dual step, one parallel region per inner iteration --
+# As the AEI w step below (see the comment above :func:`_irls2_step`): contiguous float32 rows,
+# unsigned column indices with the boundary columns peeled off, error_model="numpy" (the one
+# divisor, |grad|^2 + 1e-12, is positive), one band of rows per thread with a halo row, so that
+# the results do not depend on the thread count. The thresholding step needs u at the pixel only,
+# so it is fused with the TV step into one vectorised column loop.
+
+EPS12 = np.float32(1e-12)
+
+
+@njit(cache=True, inline="always", fastmath=FAST, error_model="numpy")
+def _tvl1_px(c, cl, lf, rt, up, dn, rc, ga, gb, ux, uy, p1, p2, p2u, p3, p4, p4u, lt, theta, buf):
+    """Zach's thresholding v = u + t grad, t = clip(-rho / |grad|^2, -lt, lt) (branch-free), then the
+    TV step u = v + theta div p at column c of a row (cl, lf, rt, up, dn as in :func:`_w_tv`).
+    buf[c] = the squared update."""
+    a = ga[c]
+    b = gb[c]
+    x1 = ux[c]
+    x2 = uy[c]
+    rho = rc[c] + a * x1 + b * x2
+    t = min(max(-rho / (a * a + b * b + EPS12), -lt), lt)
+    d1 = rt * p1[c] - lf * p1[cl] + dn * p2[c] - up * p2u[c]
+    d2 = rt * p3[c] - lf * p3[cl] + dn * p4[c] - up * p4u[c]
+    n1 = x1 + t * a + theta * d1
+    n2 = x2 + t * b + theta * d2
+    ux[c] = n1
+    uy[c] = n2
+    buf[c] = (n1 - x1) * (n1 - x1) + (n2 - x2) * (n2 - x2)
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _tvl1_row(r, h, w, spans, count, rc, ga, gb, ux, uy, p1, p2, p2u, p3, p4, p4u, lt, theta, buf):
+    """Thresholding and TV step of row r on its active spans (rc ... p4u: that row's arrays)."""
+    tr = r // TILE
+    up = F1 if r > 0 else F0
+    dn = F1 if r < h - 1 else F0
+    lt = np.float32(lt)
+    theta = np.float32(theta)
+    one = np.uint64(1)
+    for k in range(count[tr]):
+        lo = spans[tr, k, 0]
+        hi = spans[tr, k, 1]
+        if lo == 0:
+            _tvl1_px(np.uint64(0), np.uint64(0), F0, F1 if w > 1 else F0, up, dn, rc, ga, gb, ux, uy, p1, p2, p2u,
+                     p3, p4, p4u, lt, theta, buf)
+            lo = 1
+        if hi == w and hi > lo:
+            _tvl1_px(np.uint64(w - 1), np.uint64(w - 2), F1, F0, up, dn, rc, ga, gb, ux, uy, p1, p2, p2u, p3, p4,
+                     p4u, lt, theta, buf)
+            hi = w - 1
+        for c in range(np.uint64(lo), np.uint64(hi)):
+            _tvl1_px(c, c - one, F1, F1, up, dn, rc, ga, gb, ux, uy, p1, p2, p2u, p3, p4, p4u, lt, theta, buf)
+
+
+@njit(cache=True, parallel=True, error_model="numpy")
+def _tvl1_bands(bands, spans, count, rho_c, gx, gy, u1, u2, p11, p12, p21, p22, halo, upsnap, lt, theta, step, g,
+                row_change, row_total):
+    """One inner iteration of two-frame TV-L1 in one parallel region: band b owns rows
+    bands[b] .. bands[b + 1] - 1; ``halo[b]`` holds the snapshot of the row below it
+    (u1, u2, p11, p12, p21, p22), updated in place, ``upsnap[b]`` p12, p22 of the row above it."""
+    h, w = u1.shape
+    nb = bands.shape[0] - 1
+    for b in prange(nb):
+        r0 = bands[b]
+        r1 = bands[b + 1]
+        buf = np.empty(w)
+        last = r1 + 1 if r1 < h else r1
+        for r in range(r0, last):
+            if r == r1:
+                hx = halo[b]
+                _tvl1_row(r, h, w, spans, count, rho_c[r], gx[r], gy[r], hx[0], hx[1], hx[2], hx[3], p12[r - 1],
+                          hx[4], hx[5], p22[r - 1], lt, theta, buf)
+                continue
+            if r == r0 and r0 > 0:
+                q2u = upsnap[b, 0]
+                q4u = upsnap[b, 1]
+            else:
+                q2u = p12[max(r - 1, 0)]
+                q4u = p22[max(r - 1, 0)]
+            _tvl1_row(r, h, w, spans, count, rho_c[r], gx[r], gy[r], u1[r], u2[r], p11[r], p12[r], q2u, p21[r],
+                      p22[r], q4u, lt, theta, buf)
+            row_total[r] = _row_stats(buf, r, spans, count, row_change)
+        for r in range(r0, r1):
+            if r + 1 < r1:
+                un = u1[r + 1]
+                vn = u2[r + 1]
+            elif r1 < h:
+                un = halo[b, 0]
+                vn = halo[b, 1]
+            else:
+                un = u1[r]
+                vn = u2[r]
+            _dual2_row(r, h, w, spans, count, u1[r], un, u2[r], vn, p11[r], p12[r], p21[r], p22[r], step, g[r])
+
+
+@njit(cache=True)
+def _tvl1_snapshot(bands, u1, u2, p11, p12, p21, p22, halo, upsnap):
+    """The rows next to each band's boundary, before the region that updates them."""
+    h = u1.shape[0]
+    for b in range(bands.shape[0] - 1):
+        r1 = bands[b + 1]
+        if r1 < h:
+            halo[b, 0] = u1[r1]
+            halo[b, 1] = u2[r1]
+            halo[b, 2] = p11[r1]
+            halo[b, 3] = p12[r1]
+            halo[b, 4] = p21[r1]
+            halo[b, 5] = p22[r1]
+        r0 = bands[b]
+        if r0 > 0:
+            upsnap[b, 0] = p12[r0 - 1]
+            upsnap[b, 1] = p22[r0 - 1]
+
+
+@njit(cache=True)
+def _tvl1_inner(rho_c, gx, gy, u1, u2, p11, p12, p21, p22, lt, theta, tau, n_iter, tol, tile_tol, active, g,
+                nthreads):
+    h, w = u1.shape
+    row_change = np.zeros((h, active.shape[1]))
+    row_total = np.zeros(h)
+    step = tau / theta
+    bands = _band_rows(h, nthreads)
+    nb = bands.shape[0] - 1
+    halo = np.zeros((nb, 6, w), np.float32)
+    upsnap = np.zeros((nb, 2, w), np.float32)
+    visited = 0
+    it = 0
+    while it < n_iter:
+        if tile_tol < 0:
+            active[:, :] = 1
+        n = _count(active)
+        if n == 0:
+            break
+        visited += n
+        spans, count = _spans(active, w)
+        _tvl1_snapshot(bands, u1, u2, p11, p12, p21, p22, halo, upsnap)
+        _tvl1_bands(bands, spans, count, rho_c, gx, gy, u1, u2, p11, p12, p21, p22, halo, upsnap, lt, theta, step, g,
+                    row_change, row_total)
+        it += 1
+        if _finish_iteration(row_change, row_total, active, tile_tol, h, w) < tol * tol:
+            break
+    return it, visited
+
+
+def tvl1_inner(rho_c, gx, gy, u1, u2, p11, p12, p21, p22, lt, theta, tau, n_iter, tol, tile_tol, active, g):
+    """The inner iterations of one warp of two-frame TV-L1 (Zach et al.).
+
+    The data term is linearised: rho(u) = rho_c + gx u1 + gy u2 (float32 (H, W) planes, C-contiguous,
+    as every array here). Each iteration: thresholding step v = TH(u) (closed form with weight
+    ``lt`` = theta / alpha), TV step u = v + theta div p, dual step
+    p <- (p + tau/theta grad u) / (1 + tau/theta |grad u| / g); in float32 arithmetic, one parallel
+    region per iteration, one band of rows per Numba thread (the results do not depend on the
+    thread count). Stops after ``n_iter`` iterations or when the mean squared update falls below
+    ``tol**2``. ``active`` (uint8 tiles) is updated in place. Returns
+    (iterations done, tile-iterations visited).
+    """
+    return _tvl1_inner(rho_c, gx, gy, u1, u2, p11, p12, p21, p22, lt, theta, tau, n_iter, tol, tile_tol, active, g,
+                       get_num_threads())
+
+
 @njit(cache=True)
 def aei_inner_s(coef, w1x, w1y, w2x, w2y, us, vs, p1, p2, lam, inv_c, theta, tau, eps, n_irls, n_iter, tol,
                 tile_tol, active, g):
@@ -907,6 +1010,94 @@ def median_filter(u, radius, out):
                     if buf[q] > lo:
                         lo = buf[q]
                 out[r, c] = 0.5 * (lo + hi)
+
+
+# -- 5x5 median by a selection network (the two-frame solver's median) -----------
+# The comparators of Batcher's odd-even merge sort of 32 wires, less those that touch the 7
+# wires past 25 (padded with +inf: they are no-ops) and those on which the middle output
+# (wire 12) does not depend: 113 compare-exchanges. Each is applied to a whole image row
+# at a time over 25 contiguous float32 planes (the window's 25 taps), so the column loop
+# vectorises (min/max lanes); the border pixels, whose clipped windows have fewer taps,
+# take :func:`median_filter`'s quickselect.
+
+def _median25_network() -> np.ndarray:
+    pairs = []
+    p = 1
+    while p < 32:
+        k = p
+        while k >= 1:
+            for j in range(k % p, 32 - k, 2 * k):
+                for i in range(min(k, 32 - j - k)):
+                    if (i + j) // (2 * p) == (i + j + k) // (2 * p) and i + j + k < 25:
+                        pairs.append((i + j, i + j + k))
+            k //= 2
+        p *= 2
+    need, keep = {12}, []
+    for a, b in reversed(pairs):
+        if a in need or b in need:
+            keep.append((a, b))
+            need |= {a, b}
+    return np.array(keep[::-1], np.int64)
+
+
+MEDIAN25 = _median25_network()
+
+
+@njit(cache=True, inline="always")
+def _median_px(u, r, c, radius, buf):
+    """:func:`median_filter` at one pixel (window clipped at the border)."""
+    h, w = u.shape
+    m = 0
+    for i in range(max(0, r - radius), min(h, r + radius + 1)):
+        for j in range(max(0, c - radius), min(w, c + radius + 1)):
+            buf[m] = u[i, j]
+            m += 1
+    if m % 2:
+        return _select(buf, m, m // 2)
+    hi = _select(buf, m, m // 2)
+    lo = buf[0]
+    for q in range(1, m // 2):
+        if buf[q] > lo:
+            lo = buf[q]
+    return 0.5 * (lo + hi)
+
+
+@njit(cache=True, parallel=True, error_model="numpy")
+def median5(u, network, out):
+    """5x5 median of float32 ``u`` into ``out``, the same values as :func:`median_filter` with
+    radius 2 (the window clipped at the border); ``network``: :data:`MEDIAN25`."""
+    h, w = u.shape
+    if h < 5 or w < 5:
+        median_filter(u, 2, out)
+        return
+    n = np.uint64(w - 4)
+    for r in prange(h):
+        sbuf = np.empty(25, np.float32)
+        if r < 2 or r >= h - 2:
+            for c in range(w):
+                out[r, c] = _median_px(u, r, c, 2, sbuf)
+            continue
+        taps = np.empty((25, w - 4), np.float32)
+        for i in range(5):
+            src = u[r - 2 + i]
+            for j in range(5):
+                dst = taps[i * 5 + j]
+                for c in range(n):
+                    dst[c] = src[c + np.uint64(j)]
+        for k in range(network.shape[0]):
+            ra = taps[network[k, 0]]
+            rb = taps[network[k, 1]]
+            for c in range(n):
+                x = ra[c]
+                y = rb[c]
+                ra[c] = min(x, y)
+                rb[c] = max(x, y)
+        mid = taps[12]
+        dst = out[r]
+        for c in range(n):
+            dst[c + np.uint64(2)] = mid[c]
+        for c in (0, 1, w - 2, w - 1):
+            out[r, c] = _median_px(u, r, c, 2, sbuf)
 
 
 # -- AEI: exact data term of s on a grid (the s search) -------------------------

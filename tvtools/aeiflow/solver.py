@@ -187,6 +187,17 @@ def _median(K, u: np.ndarray, radius: int) -> np.ndarray:
     return out
 
 
+def _median_tvl1(K, u: np.ndarray, radius: int) -> np.ndarray:
+    """:func:`_median` of the two-frame solver: the 5x5 window (radius 2) by the vectorised
+    selection network :func:`~tvtools.aeiflow._kernels.median5` (the same values as
+    ``median_filter``, borders included; the numpy backend has the plain filter only)."""
+    if radius != 2 or not hasattr(K, "median5"):
+        return _median(K, u, radius)
+    out = np.empty_like(u)
+    K.median5(u, K.MEDIAN25, out)
+    return out
+
+
 def edge_weight(img: np.ndarray, a: float, b: float) -> np.ndarray:
     """TV weight g = exp(-a |grad I|^b) in (0, 1] (1 where the image is flat;
     a = 0: plain TV). Motion discontinuities cost less across image edges."""
@@ -249,7 +260,7 @@ def solve_tvl1(i0: np.ndarray, i1: np.ndarray, p: Params, init: np.ndarray | Non
             stats.visited += vis
             stats.possible += it * active.size
             if p.median and (wi % p.median_every == p.median_every - 1 or wi == p.warps - 1):
-                m1, m2 = _median(K, u1, p.median), _median(K, u2, p.median)
+                m1, m2 = _median_tvl1(K, u1, p.median), _median_tvl1(K, u2, p.median)
                 if p.tile_tol >= 0:
                     moved = _tile_max(np.abs(m1 - u1) + np.abs(m2 - u2), active.shape) > p.tile_tol
                     active |= _dilate(moved).astype(np.uint8)
