@@ -217,8 +217,12 @@ def time_ours_ffmpeg(stills, estimate_plate):
     plate = estimate_plate(stills, "mode", value_range=1.0)
     tplate = (time.perf_counter() - t0) / n
     for path in ("linear", "spline"):
+        warm = Smearer(plate, SmearParams(shutter=SHUTTER, path=path, value_range=1.0))
+        for i in range(min(3, n)):  # warm-up: every kernel of the tracking loaded (a long clip pays that once)
+            warm.push(stills[i], i / FPS)
+        warm.finish()
         sm = Smearer(plate, SmearParams(shutter=SHUTTER, path=path, value_range=1.0))
-        sm.push(stills[0], 0.0)  # warm-up (Numba kernels loaded, first tracking)
+        sm.push(stills[0], 0.0)
         t0 = time.perf_counter()
         k = 0
         for i in range(1, n):

@@ -12,7 +12,7 @@ from scipy import ndimage
 from tvtools.aeiflow.api import tvl1_flow
 from tvtools.smear.blobs import find_blobs
 from tvtools.smear.correction import _boxes, corrected, correction_flow
-from tvtools.smear.matching import ncc_direct, ncc_map, rotated_mask, rotated_template
+from tvtools.smear.matching import Target, ncc_direct, ncc_map, rotated_mask, rotated_template
 
 
 def _two_patches(shift=(0.6, -0.4), contrast=(1.0, 0.25), H=150, W=260, seed=5):
@@ -113,3 +113,114 @@ def test_rotated_template_kernel_equals_map_coordinates():
             np.testing.assert_allclose(t, r, rtol=0, atol=1e-6)
             assert t.max() > 0.5
             np.testing.assert_array_equal(rotated_mask(bl, phi, t.shape), rotated_mask(bl, phi, t.shape, engine="numpy"))
+
+
+@pytest.mark.parametrize("plain", [False, True])
+def test_valid_ncc_map_equals_the_direct_definition(plain):
+    """The masked NCC on the placements wholly inside (``valid``: circular correlations of the image's size, no
+    padding for the template) equals the direct definition (ncc_direct) and the full correlation's inner part."""
+    rng = np.random.default_rng(12)
+    img = rng.random((61, 83)).astype(np.float32)
+    img[:, :20] = 0.4
+    t = rng.random((15, 11)).astype(np.float32)
+    m = rng.random((15, 11)) > 0.3
+    v = ncc_map(img, t, plain=plain, mask=m, valid=True)
+    d = ncc_direct(img, t, plain=plain, mask=m)
+    assert v.shape == d.shape == (47, 73)
+    np.testing.assert_allclose(v, d, rtol=0, atol=1e-9)
+    f = ncc_map(img, t, plain=plain, mask=m)
+    np.testing.assert_allclose(v, f[14 : 14 + 47, 10 : 10 + 73], rtol=0, atol=1e-9)
+
+
+@pytest.mark.parametrize("where", ["inside", "left", "bottom-right"])
+def test_masked_search_finds_a_known_placement_and_agrees_with_the_full_correlation(where):
+    """A patch of a textured frame (a disc-shaped mask; outside the image the patch is zero, as the frame's zero
+    padding) is found by the masked search where it was cut, score 1, inside the frame and partly beyond its
+    left or bottom-right border; the full correlation of the whole frame (Target.search) finds the same."""
+    rng = np.random.default_rng(4)
+    H, W, h, w = 90, 130, 21, 25
+    img = (ndimage.gaussian_filter(rng.random((H, W)), 1.5) * 4 + 0.1).astype(np.float32)
+    ty, tx = {"inside": (37, 61), "left": (30, -7), "bottom-right": (H - 15, W - 18)}[where]
+    pad = np.pad(img, ((h, h), (w, w)))
+    t = pad[ty + h : ty + 2 * h, tx + w : tx + 2 * w].copy()
+    yy, xx = np.mgrid[0:h, 0:w]
+    m = ((yy - 10) / 10.5) ** 2 + ((xx - 12) / 12.5) ** 2 <= 1
+    moving = np.zeros((H, W), bool)
+    moving[max(ty, 0) : ty + h, max(tx, 0) : tx + w] = True
+    target = Target(img, moving=moving)
+    oy, ox = 10.0, 12.0
+    v, cx, cy = target.masked_search(t, oy, ox, m, (h + 4, w + 6))
+    assert v == pytest.approx(1.0, abs=1e-9)
+    assert abs(cx - (tx + ox)) < 0.05 and abs(cy - (ty + oy)) < 0.05   # the parabola's sub-pixel offset only
+    # a window narrower than the template (a search range of a few px): the full correlation of its crop
+    narrow = (max(ty, 0) + 3, max(ty, 0) + 9, max(tx, 0) - 2, max(tx, 0) + w + 2)
+    got = target.masked_search(t, oy, ox, m, (h, w), window=narrow)
+    assert np.isfinite(got).all() and got == target.search(t, oy, ox, mask=m, window=narrow)
+    target.y0, target.y1, target.x0, target.x1 = 0, H, 0, W  # the full correlation over the whole frame
+    vf, fx, fy = target.search(t, oy, ox, mask=m)
+    assert vf == pytest.approx(v, abs=1e-9) and fx == pytest.approx(cx, abs=1e-6) and fy == pytest.approx(cy, abs=1e-6)
+
+
+def test_both_directions_tracked_at_once_give_what_one_thread_gives():
+    """Both directions of every pair are tracked at once with threads > 1 (each with its share of the threads):
+    the output, the counts and the automatic foreground equal those of one thread doing everything in turn; and
+    the smear is there (a textured square moving 6 px per frame leaves a trail to each side)."""
+    from tvtools.smear import Smearer, SmearParams
+
+    rng = np.random.default_rng(8)
+    H, W, n = 72, 120, 5
+    tex = ndimage.gaussian_filter(rng.random((H + 40, W + 40)), 1.0) * 0.6 + 0.3
+    frames = np.full((n, H, W), 0.1, np.float32)
+    for k in range(n):
+        for x0, y0, vx, vy in ((10, 8, 6, 1), (70, 40, -5, -2), (15, 52, 4, -1)):
+            x, y = x0 + k * vx, y0 + k * vy
+            frames[k, y : y + 14, x : x + 14] = tex[y0 : y0 + 14, x0 : x0 + 14]
+    plate = np.full((H, W), 0.1, np.float32)
+    outs, stats, fgs = [], [], []
+    for threads in (1, 2):
+        sm = Smearer(plate, SmearParams(shutter=0.5, threads=threads, foreground="auto", refine="fast"))
+        o = [x for k in range(n) for x, _ in sm.push(frames[k], float(k))] + [x for x, _ in sm.finish()]
+        outs.append(np.stack(o))
+        st = sm.stats
+        stats.append((st.blobs, st.matched, st.verified, st.masked_searches, st.static_blobs, st.rejected,
+                      st.inconsistent, st.scores))
+        fgs.append(sm.fg.copy())
+    np.testing.assert_array_equal(outs[0], outs[1])
+    assert stats[0] == stats[1] and stats[0][0] == 3 * 2 * (n - 1)
+    np.testing.assert_array_equal(fgs[0], fgs[1])
+    # frame 2's first square covers columns 22..35 of rows 10..23; a quarter period each way, its trail 1.5 px
+    assert frames[2, 15, 21] == frames[2, 15, 36] == np.float32(0.1)
+    assert outs[0][2, 15, 21] > 0.15 and outs[0][2, 15, 36] > 0.15
+
+
+def test_partial_transforms_equal_scipy_fft():
+    """The template's transform along its own rows only equals scipy.fft.rfft2 of the zero-padded template, and
+    the inverse transform of only the rows and columns wanted equals that part of scipy.fft.irfft2."""
+    from scipy import fft as sfft
+
+    from tvtools.smear.matching import _irfft2_part, _rfft2_small
+
+    rng = np.random.default_rng(6)
+    fs = [sfft.next_fast_len(150, True), sfft.next_fast_len(171, True)]
+    t = rng.random((37, 52))
+    np.testing.assert_allclose(_rfft2_small(t, fs), sfft.rfft2(t, fs), rtol=0, atol=1e-12)
+    spec = sfft.rfft2(rng.random((150, 171)), fs) * sfft.rfft2(t, fs)
+    want = sfft.irfft2(spec, fs)
+    got = _irfft2_part(spec, fs, slice(36, 150), slice(51, 171))
+    assert got.shape == (114, 120)
+    np.testing.assert_allclose(got, want[36:150, 51:171], rtol=0, atol=1e-9 * np.abs(want).max())
+
+
+def test_correction_boxes_in_turn_equal_boxes_in_threads():
+    """The split correction's boxes solved one after the other with all the threads (tv-aeiflow's kernels hold
+    the GIL) give the flows that boxes in parallel threads give, and both recover the known shift."""
+    pred, actual, region = _two_patches(shift=(-0.5, 0.7))
+    par = correction_flow(pred, actual, region, preset="fast", max_motion=8.0, threads=2)
+    seq = correction_flow(pred, actual, region, preset="fast", max_motion=8.0, threads=2, box_threads=False)
+    assert len(par) == len(seq) == 2
+    for (fa, oa), (fb, ob) in zip(par, seq, strict=True):
+        assert oa == ob
+        np.testing.assert_array_equal(fa, fb)
+    ys, xs = np.nonzero(ndimage.binary_erosion(region, iterations=8))
+    cx, cy = corrected(xs.astype(float), ys.astype(float), seq, limit=8.0)
+    assert abs(np.median(cx - xs) + 0.5) < 0.1 and abs(np.median(cy - ys) - 0.7) < 0.1

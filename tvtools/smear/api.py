@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import math
 import os
+import threading
 import time
 from collections import deque
 from dataclasses import dataclass, field
@@ -103,7 +104,8 @@ class SmearParams:
         else it is unknown (see ``Smearer._consistency``). 0: no check.
     threads : int or None
         Threads of the blob tracking (blobs in parallel) and Numba threads of the TV-L1 (default: the
-        cores, and tv-aeiflow's choice); the result does not depend on it.
+        cores); with more than one, the two directions of a pair are tracked at once, each with half of
+        them for its blobs (the TV-L1 with all of them). The result does not depend on it.
     """
 
     shutter: float
@@ -164,7 +166,8 @@ class SmearParams:
 
 @dataclass
 class Stats:
-    """Counters and seconds per stage, over the whole stream."""
+    """Counters and seconds per stage, over the whole stream (the two directions of a pair are tracked at once:
+    their seconds add up, and may exceed the wall time)."""
 
     frames: int = 0
     static_frames: int = 0
@@ -178,6 +181,15 @@ class Stats:
     inconsistent: int = 0
     seconds: dict = field(default_factory=lambda: dict(segment=0.0, track=0.0, correct=0.0, smear=0.0))
     scores: list = field(default_factory=list)
+
+    def add(self, other: Stats) -> None:
+        """Add ``other``'s counts, seconds and scores to these."""
+        for k, v in vars(other).items():
+            if k == "seconds":
+                for s, t in v.items():
+                    self.seconds[s] += t
+            else:
+                setattr(self, k, getattr(self, k) + v)
 
 
 @dataclass
@@ -195,10 +207,14 @@ class _Frame:
     fwd: np.ndarray | None = None   # (n, 2) destinations in frame i + 1, NaN: unknown
     bwd: np.ndarray | None = None   # (n, 2) destinations in frame i - 1
     _dense: dict = field(default_factory=dict)
+    _moving: np.ndarray | None = None
 
     @property
     def moving_image(self) -> np.ndarray:
-        return np.where(self.labels0 > 0, self.gray, np.float32(0))
+        """The grayscale with every pixel outside the blobs (of the moving mask) set to 0 (made once)."""
+        if self._moving is None:
+            self._moving = np.where(self.labels0 > 0, self.gray, np.float32(0))
+        return self._moving
 
     def dense(self, which: str) -> np.ndarray:
         """Displacement map (H, W, 2), NaN where unknown or static."""
@@ -272,7 +288,11 @@ class Smearer:
                 raise InputError(f"the foreground mask is {self.fg.shape[1]}x{self.fg.shape[0]}, the frames "
                                  f"{self.shape[1]}x{self.shape[0]}")
         self.lag = 2 if params.path == "spline" else 1
+        self._lock = threading.Lock()
         self._last_t = None
+
+    def _threads(self) -> int:
+        return self.p.threads or min(os.cpu_count() or 1, 8)
 
     # -- per frame ------------------------------------------------------------
 
@@ -286,14 +306,18 @@ class Smearer:
         self.stats.seconds["segment"] += time.perf_counter() - t0
         return _Frame(index, t, data, g, mask, labels0, labels, blobs, ys, xs)
 
-    def _track(self, a: _Frame, b: _Frame) -> np.ndarray:
-        """Destinations (n_a, 2) of a's moving pixels in b; NaN where the blob has no match."""
+    def _track(self, a: _Frame, b: _Frame, st: Stats, threads: int | None = None) -> np.ndarray:
+        """Destinations (n_a, 2) of a's moving pixels in b; NaN where the blob has no match. Counts into ``st``
+        (this tracking's own: both directions of a pair are tracked at once, see :meth:`push`); ``threads``:
+        this tracking's share of the threads for its blobs (default: all). The TV-L1 correction solves its boxes
+        one after the other with all the threads: tv-aeiflow's Numba kernels hold Python's GIL, so kernels
+        called from two Python threads run in turn, each of them on all the cores."""
         dest = np.full((a.ys.size, 2), np.nan)
         if not a.blobs:
             return dest
         t0 = time.perf_counter()
         kw = dict(plain=self.p.ncc == "plain", min_score=self.p.min_score, radius=self.p.search,
-                  threads=self.p.threads or min(os.cpu_count() or 1, 8))
+                  threads=threads or self._threads())
         silhouette = track_blobs(a.gray, a.labels0, a.blobs, b.moving_image, b.blobs, **kw)
         rigids = silhouette
         lab = a.labels[a.ys, a.xs]
@@ -319,7 +343,7 @@ class Smearer:
                                   gray_b=b.gray, **kw)
                 for k, r in zip(need, sub, strict=True):
                     masked[k] = r
-            self.stats.masked_searches += len(need)
+            st.masked_searches += len(need)
             rigids = []
             for blob, rs, rm, r0 in zip(a.blobs, silhouette, masked, res_s, strict=True):
                 if rs is None or rm is None:
@@ -329,9 +353,9 @@ class Smearer:
                 xs, ys = a.xs[chk], a.ys[chk]
                 r1 = residual(a.gray, ys, xs, b.gray, np.stack(rm.apply(xs, ys), -1))
                 rigids.append(rm if r1 < r0 or not math.isfinite(r0) else rs)
-        self.stats.blobs += len(a.blobs)
-        self.stats.matched += sum(r is not None for r in rigids)
-        self.stats.scores += [r.score for r in rigids if r is not None]
+        st.blobs += len(a.blobs)
+        st.matched += sum(r is not None for r in rigids)
+        st.scores += [r.score for r in rigids if r is not None]
         for blob, r in zip(a.blobs, rigids, strict=True):
             if r is None:
                 continue
@@ -339,13 +363,14 @@ class Smearer:
             dx, dy = r.apply(a.xs[sel], a.ys[sel])
             dest[sel, 0], dest[sel, 1] = dx, dy
         t1 = time.perf_counter()
-        self.stats.seconds["track"] += t1 - t0
+        st.seconds["track"] += t1 - t0
         rigid_dest = dest
         if any(r is not None for r in rigids) and (self.p.refine != "none" or self.auto_fg):
             pred, covered = predict(a.gray, self.plate_gray, a.labels, a.blobs, rigids)
             if self.p.refine != "none":
                 flow = correction_flow(pred, b.gray, (covered > 0) | (b.labels > 0), preset=self.p.refine,
-                                       max_motion=max(self.p.max_correction, 1.0), threads=self.p.threads)
+                                       max_motion=max(self.p.max_correction, 1.0),
+                                       threads=self._threads(), box_threads=False)
                 ok = np.isfinite(dest[:, 0])
                 rigid_dest = dest.copy()
                 cx, cy = corrected(dest[ok, 0], dest[ok, 1], flow, limit=self.p.max_correction)
@@ -355,11 +380,12 @@ class Smearer:
                 sure = [r if r is not None and r.score >= FG_SCORE else None for r in silhouette]
                 if any(r is not None for r in sure):
                     pred_s, cov_s = predict(a.gray, self.plate_gray, a.labels, a.blobs, sure)
-                    self._foreground_evidence(pred_s, cov_s, b)
-            self.stats.seconds["correct"] += time.perf_counter() - t1
-        return self._verify(a, b, dest, rigid_dest, rigids)
+                    with self._lock:  # the votes add up: the same mask whichever direction comes first
+                        self._foreground_evidence(pred_s, cov_s, b)
+            st.seconds["correct"] += time.perf_counter() - t1
+        return self._verify(a, b, dest, rigid_dest, rigids, st)
 
-    def _verify(self, a: _Frame, b: _Frame, dest, rigid_dest, rigids) -> np.ndarray:
+    def _verify(self, a: _Frame, b: _Frame, dest, rigid_dest, rigids, st: Stats) -> np.ndarray:
         """The photometric check of each blob's motion (``max_residual``), on the blob's own (thresholded)
         pixels: the flow-corrected motion, else the rigid one, must explain frame b within the tolerance
         and better than no motion; a blob that no motion explains best is static (destination = itself);
@@ -381,13 +407,13 @@ class Smearer:
                         best, rb = cand, rr
             if best is not None and rb <= tol and not (r0 <= rb):
                 dest[sel] = best[sel]
-                self.stats.verified += 1
+                st.verified += 1
             elif math.isfinite(r0) and r0 <= tol:
                 dest[sel] = p0[sel]          # nothing moved: static
-                self.stats.static_blobs += 1
+                st.static_blobs += 1
             else:
                 dest[sel] = np.nan           # no motion explains it: unknown
-                self.stats.rejected += int(r is not None)
+                st.rejected += int(r is not None)
         return dest
 
     def _consistency(self, a: _Frame, b: _Frame) -> None:
@@ -578,8 +604,23 @@ class Smearer:
         self.count += 1
         if self.window:
             prev = self.window[-1]
-            prev.fwd = self._track(prev, cur)
-            cur.bwd = self._track(cur, prev)
+            # both directions of the pair at once (independent: each reads the two frames and writes its own
+            # destinations and counts), so that both cores are busy through the serial parts of each
+            st_f, st_b = Stats(), Stats()
+            n = self._threads()
+            if n > 1 and prev.blobs and cur.blobs:
+                from concurrent.futures import ThreadPoolExecutor
+
+                # each direction's blobs with half of the threads (on 2 cores: one after the other)
+                with ThreadPoolExecutor(1) as pool:
+                    fut = pool.submit(self._track, cur, prev, st_b, n // 2)
+                    prev.fwd = self._track(prev, cur, st_f, n - n // 2)
+                    cur.bwd = fut.result()
+            else:
+                prev.fwd = self._track(prev, cur, st_f)
+                cur.bwd = self._track(cur, prev, st_b)
+            for st in (st_f, st_b):
+                self.stats.add(st)
             if self.p.consistency > 0:
                 self._consistency(prev, cur)
         self.window.append(cur)

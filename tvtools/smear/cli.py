@@ -356,7 +356,9 @@ def run_smear(o: Options) -> None:
               help="Smear in linear light when the header names a transfer curve (srgb, bt709, gamma G).")
 @click.option("--engine", type=click.Choice(["numba", "numpy"]), default="numba", show_default=True,
               help="Eq. 5 kernel, or its slow numpy reference.")
-@click.option("--threads", type=int, default=None, help="Numba threads of the flow correction.")
+@click.option("--threads", type=int, default=None,
+              help="Threads of the tracking (blobs, and both directions of a pair at once) and of the flow "
+                   "correction (default: the cores); the output does not depend on it.")
 @common_options
 def cli(input_, output, format_, input_format, shutter, path, background, median_frames, threshold, min_area, grow,
         min_score, search, ncc, refine, max_correction, weight, foreground, match, max_residual, fill, linearize,

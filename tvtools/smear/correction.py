@@ -30,10 +30,15 @@ def predict(gray_a: np.ndarray, plate_gray: np.ndarray, labels: np.ndarray, blob
     H, W = gray_a.shape
     pred = plate_gray.astype(np.float32, copy=True)
     covered = np.zeros((H, W), np.int32)
+    if not any(r is not None for r in rigids):
+        return pred, covered
+    where = ndimage.find_objects(labels)  # each label's bounding box: its pixels found there, not in the frame
     for blob, r in zip(blobs, rigids, strict=True):
-        if r is None:
+        if r is None or blob.label > len(where) or where[blob.label - 1] is None:
             continue
-        ys, xs = np.nonzero(labels == blob.label)
+        sy, sx = where[blob.label - 1]
+        ys, xs = np.nonzero(labels[sy, sx] == blob.label)
+        ys, xs = ys + sy.start, xs + sx.start
         if ys.size == 0:
             continue
         dx, dy = r.apply(xs, ys)
@@ -89,7 +94,8 @@ def _span(*crops) -> tuple[float, float]:
 
 
 def correction_flow(pred: np.ndarray, gray_b: np.ndarray, region: np.ndarray, *, preset: str = "fast",
-                    max_motion: float = 8.0, margin: int = 12, threads: int | None = None, split: bool = True):
+                    max_motion: float = 8.0, margin: int = 12, threads: int | None = None, split: bool = True,
+                    box_threads: bool = True):
     """TV-L1 flow from the prediction to frame b around ``region`` (the pixels the blobs cover in either frame):
     a list of (flow (h, w, 2) float32, (y0, x0)), one per disjoint box, empty when the region is empty or every
     box is too small (under 8 px a side).
@@ -102,7 +108,9 @@ def correction_flow(pred: np.ndarray, gray_b: np.ndarray, region: np.ndarray, *,
     exp(-edge |grad I|^0.8) of the normalised image): every box solves the energy of the one box, restricted to
     itself (the flows still differ a little near the boxes' edges and by the solver's tiles and early stops).
     ``split=False``: the one box (the previous behaviour). ``threads``: boxes solved at once, one Numba thread
-    each (default: the cores; 1: one after the other); with ``split=False``, tv-aeiflow's threads."""
+    each (default: the cores; 1: one after the other); with ``split=False``, tv-aeiflow's threads.
+    ``box_threads=False``: the boxes one after the other, each with ``threads`` Numba threads (tv-aeiflow's
+    kernels hold Python's GIL, so boxes in Python threads run their kernels in turn)."""
     from tvtools.aeiflow.api import tvl1_flow
     from tvtools.aeiflow.params import preset as aei_preset
 
@@ -131,7 +139,7 @@ def correction_flow(pred: np.ndarray, gray_b: np.ndarray, region: np.ndarray, *,
                          edge=p.edge / k ** p.edge_power if p.edge > 0 else None)
         return flow, (by0, bx0)
 
-    if len(boxes) > 1 and n > 1:
+    if len(boxes) > 1 and n > 1 and box_threads:
         # the boxes in parallel, one Numba thread each (small boxes gain little from threads of their own);
         # the largest first. tv-aeiflow's result does not depend on its thread count
         from concurrent.futures import ThreadPoolExecutor

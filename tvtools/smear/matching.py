@@ -135,6 +135,23 @@ def _spectrum(img, fs, cache, key):
     return cache[k]
 
 
+def _rfft2_small(a, fs):
+    """``scipy.fft.rfft2(a, fs)`` of a small array (a template, a mask) zero-padded to ``fs``: the transforms of the
+    rows only along a's own rows (the others are zero), then along the columns; the same values, about twice
+    as fast for a template of a third of the rows."""
+    from scipy import fft as sfft
+
+    return sfft.fft(sfft.rfft(a, n=fs[1], axis=1), n=fs[0], axis=0)
+
+
+def _irfft2_part(spec, fs, rows, cols):
+    """``scipy.fft.irfft2(spec, fs)[rows, cols]``: the inverse transforms along the columns, then along the rows
+    wanted only (the same values to rounding, ~1e-12 of their scale)."""
+    from scipy import fft as sfft
+
+    return sfft.irfft(sfft.ifft(spec, axis=0)[rows], n=fs[1], axis=1)[:, cols]
+
+
 def _fft_size(shape, h, w, pad):
     """The transform size of a full correlation of an image ``shape`` with an (h, w) kernel, at least that of
     a (pad[0], pad[1]) one (so that kernels of one blob's rotations share the image's transforms)."""
@@ -145,7 +162,7 @@ def _fft_size(shape, h, w, pad):
 
 
 def ncc_map(image: np.ndarray, template: np.ndarray, *, plain: bool = False, mask=None, cache=None, key=None,
-            pad=None, engine: str = "numba") -> np.ndarray:
+            pad=None, valid: bool = False, engine: str = "numba") -> np.ndarray:
     """Normalised cross-correlation (Eq. 4) of ``template`` at every offset of a full correlation with
     ``image`` (both zero outside): array (H + h - 1, W + w - 1), element [i, j] for the template's
     top-left pixel at (i - h + 1, j - w + 1). ``plain``: Eq. 4 as printed; else zero-mean.
@@ -157,28 +174,44 @@ def ncc_map(image: np.ndarray, template: np.ndarray, *, plain: bool = False, mas
     ``cache`` (dict), ``key`` (hashable: which image this is) and ``pad`` ((h, w) at least): the image's
     transforms are kept and reused by later calls with the same key (the rotations of one template); the
     scores do not change. ``engine``: the scores from the correlations by the Numba kernel or by
-    :func:`ncc_finish_reference`."""
+    :func:`ncc_finish_reference`.
+
+    ``valid`` (masked only): only the placements wholly inside ``image``, array (H - h + 1, W - w + 1), element
+    [i, j] for the template's top-left pixel at (i, j) (:func:`ncc_direct`'s placements): circular correlations
+    of the image's size (``pad`` unused), whose wrapped-around sums fall outside these placements; the
+    transforms are smaller than a full correlation's by the template's size."""
     from scipy import fft as sfft
 
     h, w = template.shape
-    full = (image.shape[0] + h - 1, image.shape[1] + w - 1)
-    fs = _fft_size(image.shape, h, w, pad)
+    if valid and mask is not None:
+        H, W = image.shape
+        full = (H - h + 1, W - w + 1)
+        if min(full) < 1:
+            return np.zeros((max(full[0], 0), max(full[1], 0)))
+        fs = [sfft.next_fast_len(H, True), sfft.next_fast_len(W, True)]
+        r0, c0 = h - 1, w - 1  # the valid placements' first index in the circular correlation
+    else:
+        valid = False
+        full = (image.shape[0] + h - 1, image.shape[1] + w - 1)
+        fs = _fft_size(image.shape, h, w, pad)
+        r0 = c0 = 0
     t = template.astype(np.float64)
     if mask is not None:
         m = np.asarray(mask, np.float64)
         n = float(m.sum())
         if n < 1:
-            return np.zeros((image.shape[0] + h - 1, image.shape[1] + w - 1))
+            return np.zeros(full)
         t = t * m
         img = image.astype(np.float64)
-        # the three full correlations share their transforms: 4 forward and 3 inverse FFTs, not 9 (2 with
-        # the image's cached)
+        # the three correlations share their transforms: 4 forward and 3 inverse FFTs, not 9 (2 with the
+        # image's cached)
         fi = _spectrum(img, fs, cache, None if key is None else (key, "i"))
         fi2 = _spectrum(lambda: img * img, fs, cache, None if key is None else (key, "i2"))
-        fm, ft = sfft.rfft2(m[::-1, ::-1], fs), sfft.rfft2(t[::-1, ::-1], fs)
-        s1 = sfft.irfft2(fi * fm, fs)[: full[0], : full[1]]
-        s2 = sfft.irfft2(fi2 * fm, fs)[: full[0], : full[1]]
-        num = sfft.irfft2(fi * ft, fs)[: full[0], : full[1]]
+        fm, ft = _rfft2_small(m[::-1, ::-1], fs), _rfft2_small(t[::-1, ::-1], fs)
+        win = (slice(r0, r0 + full[0]), slice(c0, c0 + full[1]))
+        s1 = _irfft2_part(fi * fm, fs, *win)
+        s2 = _irfft2_part(fi2 * fm, fs, *win)
+        num = _irfft2_part(fi * ft, fs, *win)
         return _finish(num, s1, s2, float(t.sum()), float((t * t).sum()), n, plain, 1e-6, engine)
     n = float(h * w)
     s1 = _box_sums(image, h, w)
@@ -186,7 +219,7 @@ def ncc_map(image: np.ndarray, template: np.ndarray, *, plain: bool = False, mas
     fi = _spectrum(image.astype(np.float64), fs, cache, None if key is None else (key, "i"))
     if not plain:
         t = t - t.mean()  # zero-mean template: its sum is 0, the window's mean drops out of the numerator
-    num = sfft.irfft2(fi * sfft.rfft2(t[::-1, ::-1], fs), fs)[: full[0], : full[1]]
+    num = _irfft2_part(fi * _rfft2_small(t[::-1, ::-1], fs), fs, slice(0, full[0]), slice(0, full[1]))
     return _finish(num, s1, s2, 0.0, float((t * t).sum()), n, plain, 1e-9, engine)
 
 
@@ -313,11 +346,12 @@ class Target:
         self.masked = moving is not None
         #: (y0, y1, x0, x1) or None: the image region a global search may use (set per blob)
         self.window = None
-        nz = np.nonzero(self.full if moving is None else moving)
-        self.empty = nz[0].size == 0
-        if not self.empty:
-            self.y0, self.y1 = int(nz[0].min()), int(nz[0].max()) + 1
-            self.x0, self.x1 = int(nz[1].min()), int(nz[1].max()) + 1
+        nz = (self.full if moving is None else np.asarray(moving)) != 0
+        rows, cols = np.flatnonzero(nz.any(axis=1)), np.flatnonzero(nz.any(axis=0))
+        self.empty = rows.size == 0
+        if not self.empty:  # the bounding box of the nonzero (moving) pixels
+            self.y0, self.y1 = int(rows[0]), int(rows[-1]) + 1
+            self.x0, self.x1 = int(cols[0]), int(cols[-1]) + 1
 
     def _crop(self, h, w, window=None):
         if not self.masked:
@@ -345,6 +379,47 @@ class Target:
         v, i, j = _peak(m)
         return v, x0 + (j - w + 1) + ox, y0 + (i - h + 1) + oy
 
+    def masked_search(self, template, oy, ox, mask, margin, *, plain=False, window=None, cache=None):
+        """The masked target's global search (``Target(gray, moving=...)``): (score, cx', cy') like :meth:`search`,
+        over the placements of the template (h, w) wholly inside the region R = the bounding box of the moving
+        pixels widened by ``margin`` = (mh, mw) >= (h, w), within ``window`` (else ``self.window``) and the image;
+        on a side where R meets the image's border also those partly outside the image (zeros there, as in a full
+        correlation). With mh >= h every placement that reaches a moving pixel (within the window) is scored
+        exactly as by a full correlation of R; the others are not searched. Calls with one ``margin`` share R and
+        its transforms (``cache``)."""
+        h, w = template.shape
+        mh, mw = max(int(margin[0]), h), max(int(margin[1]), w)
+        H, W = self.full.shape
+        y0, x0 = max(self.y0 - mh, 0), max(self.x0 - mw, 0)
+        y1, x1 = min(self.y1 + mh, H), min(self.x1 + mw, W)
+        window = self.window if window is None else window
+        if window is not None:
+            wy0, wy1, wx0, wx1 = window
+            y0, y1, x0, x1 = max(y0, wy0), min(y1, wy1), max(x0, wx0), min(x1, wx1)
+        if y1 <= y0 or x1 <= x0:
+            return -math.inf, math.nan, math.nan
+        # zeros beyond the image's border, mh - 1 (mw - 1) of them: the same padded region for every template
+        pt, pb = (mh - 1 if y0 == 0 else 0), (mh - 1 if y1 == H else 0)
+        pl, pr = (mw - 1 if x0 == 0 else 0), (mw - 1 if x1 == W else 0)
+        if y1 - y0 + pt + pb < h or x1 - x0 + pl + pr < w:
+            # a window narrower than the template (a small search range): no placement wholly inside; the full
+            # correlation of the window's crop, as :meth:`search` does
+            return self.search(template, oy, ox, plain=plain, mask=mask, window=window, cache=cache)
+        key = ("valid", y0, y1, x0, x1, mh, mw)
+        crop = self.full[y0:y1, x0:x1]
+        if pt or pb or pl or pr:
+            crop = np.pad(crop, ((pt, pb), (pl, pr)))
+        m = ncc_map(crop, template, plain=plain, mask=mask, cache=cache, key=key, valid=True)
+        # element [i, j]: top-left at (y0 - pt + i, x0 - pl + j); keep the placements that overlap the image
+        i0, j0 = max(pt - (h - 1), 0), max(pl - (w - 1), 0)
+        i1 = min(m.shape[0], H - 1 - (y0 - pt) + 1)
+        j1 = min(m.shape[1], W - 1 - (x0 - pl) + 1)
+        m = m[i0:i1, j0:j1]
+        if m.size == 0:
+            return -math.inf, math.nan, math.nan
+        v, i, j = _peak(m)
+        return v, x0 - pl + j0 + j + ox, y0 - pt + i0 + i + oy
+
     def coarse_search(self, template, oy, ox, *, factor: int = 2, peaks: int = 3, plain=False, mask=None,
                       window=None, cache=None, pad=None):
         """:meth:`search` at 1/``factor`` resolution (crop, template and mask averaged over factor x factor
@@ -371,7 +446,13 @@ class Target:
             mc = mp.reshape(hc, f, wc, f).mean(axis=(1, 3)) >= 0.5
             if mc.sum() < 4:
                 return None
-        cc = crop[: Hc * f, : Wc * f].reshape(Hc, f, Wc, f).mean(axis=(1, 3), dtype=np.float64)
+        ck = ("coarse crop", f, y0, x0) + crop.shape
+        if cache is not None and ck in cache:
+            cc = cache[ck]  # the same crop for every angle of a blob: averaged once
+        else:
+            cc = crop[: Hc * f, : Wc * f].reshape(Hc, f, Wc, f).mean(axis=(1, 3), dtype=np.float64)
+            if cache is not None:
+                cache[ck] = cc
         pc = None if pad is None else (-(-pad[0] // f), -(-pad[1] // f))
         m = ncc_map(cc, tc, plain=plain, mask=mc, cache=cache, key=("coarse", f, y0, x0) + crop.shape, pad=pc)
         out = []
@@ -430,9 +511,16 @@ def track_blob(source: np.ndarray, blob: Blob, target: Target, angles, *, plain:
     y0, y1, x0, x1 = blob.bbox
     d = int(math.ceil(math.hypot(y1 - y0, x1 - x0))) + 3
     cache: dict = {}
+    margin = None
+    if target.masked:
+        # one search region for every angle (the largest rotated template's size): its transforms are shared
+        sizes = [tmpl(a)[0].shape for a in angles]
+        margin = (max(sz[0] for sz in sizes), max(sz[1] for sz in sizes))
     for a in angles:
         t, m, oy, ox = tmpl(a)
         found = None
+        if target.masked:
+            found = target.masked_search(t, oy, ox, m, margin, plain=plain, window=window, cache=cache)
         if coarse > 1 and not target.masked:
             # the silhouette search (Eq. 4 on the moving image) only: the masked NCC compares the blob's texture,
             # which half resolution blurs away (bench/smear.py: -2.4 dB on translate with the median plate)
