@@ -230,20 +230,21 @@ def section_interp(args):
     from tvtools.aeiflow import aei_flow
 
     rows = []
-    for name in SCENES:
-        ssd = {True: np.zeros(3), False: np.zeros(3)}
-        for seed in range(args.seeds):
-            d = triple(name, seed)
-            res = aei_flow(d["I1"], d["B"], d["I2"], threads=args.threads)
+    for preset in ("balanced", "accurate"):
+        for name in SCENES:
+            ssd = {True: np.zeros(3), False: np.zeros(3)}
+            for seed in range(args.seeds):
+                d = triple(name, seed)
+                res = aei_flow(d["I1"], d["B"], d["I2"], preset=preset, threads=args.threads)
+                for occ in (True, False):
+                    for k, t in enumerate((0.25, 0.5, 0.75)):
+                        img = res.interpolate(d["I1"], d["I2"], t, occlusion=occ)
+                        ssd[occ][k] += float(np.sum((img - d[f"t{k + 1}"]) ** 2)) / args.seeds
             for occ in (True, False):
-                for k, t in enumerate((0.25, 0.5, 0.75)):
-                    img = res.interpolate(d["I1"], d["I2"], t, occlusion=occ)
-                    ssd[occ][k] += float(np.sum((img - d[f"t{k + 1}"]) ** 2)) / args.seeds
-        for occ in (True, False):
-            rows.append([name, "Eq. 9 with s" if occ else "blend, no s", *(f"{v:.2f}" for v in ssd[occ]),
-                         f"{ssd[True].sum() / ssd[False].sum():.2f}" if not occ else ""])
-    table("Interpolation SSD against the true frames (balanced; intensities in [0, 1])", rows,
-          ["scene", "interpolation", "t = 0.25", "t = 0.5", "t = 0.75", "with s / without"])
+                rows.append([preset, name, "Eq. 9 with s" if occ else "blend, no s", *(f"{v:.2f}" for v in ssd[occ]),
+                             f"{ssd[True].sum() / ssd[False].sum():.2f}" if not occ else ""])
+    table("Interpolation SSD against the true frames (balanced and accurate; intensities in [0, 1])", rows,
+          ["preset", "scene", "interpolation", "t = 0.25", "t = 0.5", "t = 0.75", "with s / without"])
 
 
 def section_skip(args):
