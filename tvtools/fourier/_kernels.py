@@ -367,9 +367,9 @@ def _emit(o, e, W, ar, ai, so, xr, xi, kbin, ctab, stab, combo_idx, combo_conj, 
 @njit(cache=True)
 def _zero_unless_zero(span):
     """Set ``span`` to zeros unless it holds zeros already: reading a reused
-    output buffer costs about half of writing it (no read for ownership, no
-    write-back), and a static tile's bands stay zero from one output to the
-    next. Any non-zero bit pattern (-0.0, NaN included) is rewritten."""
+    output buffer needs no read for ownership and no write-back, and a static
+    tile's bands stay zero from one output to the next (docs/FOURIER.md has
+    what it gains). Any non-zero bit pattern (-0.0, NaN included) is rewritten."""
     nz = np.uint32(0)
     for c in range(span.shape[0]):
         nz |= span[c]
