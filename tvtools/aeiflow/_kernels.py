@@ -664,24 +664,20 @@ def _band_rows(h, nb):
 
 
 @njit(cache=True)
-def _snapshot(bands, ux, uy, vx, vy, p1, p2, p3, p4, halo, upsnap):
-    """The rows next to each band's boundary, before the region that updates them."""
-    h = ux.shape[0]
+def _snapshot(bands, below, above, halo, upsnap):
+    """The rows next to each band's boundary, before the region that updates them: ``halo[b, k]`` = row
+    ``bands[b + 1]`` of plane ``below[k]`` (the row below band b, which it recomputes), ``upsnap[b, k]`` = row
+    ``bands[b] - 1`` of ``above[k]`` (the dual field of the row above, which its owner updates meanwhile)."""
+    h = below[0].shape[0]
     for b in range(bands.shape[0] - 1):
         r1 = bands[b + 1]
         if r1 < h:
-            halo[b, 0] = ux[r1]
-            halo[b, 1] = uy[r1]
-            halo[b, 2] = vx[r1]
-            halo[b, 3] = vy[r1]
-            halo[b, 4] = p1[r1]
-            halo[b, 5] = p2[r1]
-            halo[b, 6] = p3[r1]
-            halo[b, 7] = p4[r1]
+            for k in range(len(below)):
+                halo[b, k] = below[k][r1]
         r0 = bands[b]
         if r0 > 0:
-            upsnap[b, 0] = p2[r0 - 1]
-            upsnap[b, 1] = p4[r0 - 1]
+            for k in range(len(above)):
+                upsnap[b, k] = above[k][r0 - 1]
 
 
 @njit(cache=True, parallel=True)
@@ -734,7 +730,7 @@ def _aei_inner_w(coef, which, ux, uy, vx, vy, ox, oy, s, p1, p2, p3, p4, lam, in
             break
         visited += n
         spans, count = _spans(active, w)
-        _snapshot(bands, ux, uy, vx, vy, p1, p2, p3, p4, halo, upsnap)
+        _snapshot(bands, (ux, uy, vx, vy, p1, p2, p3, p4), (p2, p4), halo, upsnap)
         _w_bands(bands, spans, count, K1, A1, A2, K2, B1, B2, ux, uy, vx, vy, p1, p2, p3, p4, halo, upsnap, lam,
                  inv_c, theta, eps2, n_irls, step, g, row_change, row_total)
         it += 1
@@ -851,25 +847,6 @@ def _tvl1_bands(bands, spans, count, rho_c, gx, gy, u1, u2, p11, p12, p21, p22, 
 
 
 @njit(cache=True)
-def _tvl1_snapshot(bands, u1, u2, p11, p12, p21, p22, halo, upsnap):
-    """The rows next to each band's boundary, before the region that updates them."""
-    h = u1.shape[0]
-    for b in range(bands.shape[0] - 1):
-        r1 = bands[b + 1]
-        if r1 < h:
-            halo[b, 0] = u1[r1]
-            halo[b, 1] = u2[r1]
-            halo[b, 2] = p11[r1]
-            halo[b, 3] = p12[r1]
-            halo[b, 4] = p21[r1]
-            halo[b, 5] = p22[r1]
-        r0 = bands[b]
-        if r0 > 0:
-            upsnap[b, 0] = p12[r0 - 1]
-            upsnap[b, 1] = p22[r0 - 1]
-
-
-@njit(cache=True)
 def _tvl1_inner(rho_c, gx, gy, u1, u2, p11, p12, p21, p22, lt, theta, tau, n_iter, tol, tile_tol, active, g,
                 nthreads):
     h, w = u1.shape
@@ -890,7 +867,7 @@ def _tvl1_inner(rho_c, gx, gy, u1, u2, p11, p12, p21, p22, lt, theta, tau, n_ite
             break
         visited += n
         spans, count = _spans(active, w)
-        _tvl1_snapshot(bands, u1, u2, p11, p12, p21, p22, halo, upsnap)
+        _snapshot(bands, (u1, u2, p11, p12, p21, p22), (p12, p22), halo, upsnap)
         _tvl1_bands(bands, spans, count, rho_c, gx, gy, u1, u2, p11, p12, p21, p22, halo, upsnap, lt, theta, step, g,
                     row_change, row_total)
         it += 1
@@ -1428,21 +1405,6 @@ def _s_bands(bands, spans, count, planes, us, vs, p1, p2, halo, upsnap, inv_c, t
 
 
 @njit(cache=True)
-def _snapshot1(bands, us, vs, p1, p2, halo, upsnap):
-    h = us.shape[0]
-    for b in range(bands.shape[0] - 1):
-        r1 = bands[b + 1]
-        if r1 < h:
-            halo[b, 0] = us[r1]
-            halo[b, 1] = vs[r1]
-            halo[b, 2] = p1[r1]
-            halo[b, 3] = p2[r1]
-        r0 = bands[b]
-        if r0 > 0:
-            upsnap[b, 0] = p2[r0 - 1]
-
-
-@njit(cache=True)
 def _aei_inner_s_search(table, us, vs, p1, p2, inv_c, theta, tau, n_iter, tol, tile_tol, active, g, nthreads):
     h, w = us.shape
     row_change = np.zeros((h, active.shape[1]))
@@ -1464,7 +1426,7 @@ def _aei_inner_s_search(table, us, vs, p1, p2, inv_c, theta, tau, n_iter, tol, t
             break
         visited += n
         spans, count = _spans(active, w)
-        _snapshot1(bands, us, vs, p1, p2, halo, upsnap)
+        _snapshot(bands, (us, vs, p1, p2), (p2,), halo, upsnap)
         _s_bands(bands, spans, count, planes, us, vs, p1, p2, halo, upsnap, inv_c, theta, step, g, row_change,
                  row_total)
         it += 1
