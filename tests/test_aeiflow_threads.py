@@ -116,17 +116,15 @@ def test_results_do_not_depend_on_the_thread_count():
     assert abs(np.median(f2[8:-8, 8:-8, 0]) - 2) < 0.1 and abs(np.median(f2[8:-8, 8:-8, 1]) - 1) < 0.1
 
 
-@pytest.mark.parametrize("threads", [2, 3, 5])
-def test_banded_inner_steps_do_not_depend_on_the_band_count(threads):
+@pytest.mark.parametrize("bands", [2, 3, 5])
+def test_banded_inner_steps_do_not_depend_on_the_band_count(bands):
     """The w and s inner iterations cut the rows into one band per thread and
     recompute each band's halo row: 1 band and several give the same bits,
-    with tiles switching off on the way (and the same tiles)."""
-    import numba
-
+    with tiles switching off on the way (and the same tiles). The band count
+    is given to the compiled cores directly (the public wrappers pass the
+    thread count), so more bands than this machine has threads are tested."""
     from tvtools.aeiflow import _kernels as K
 
-    if numba.config.NUMBA_NUM_THREADS < threads:
-        pytest.skip(f"needs {threads} Numba threads")
     h, w = 45, 84
     rng = np.random.default_rng(3)
     coef = rng.normal(0, 0.05, (h, w, 12)).astype(np.float32)
@@ -141,22 +139,17 @@ def test_banded_inner_steps_do_not_depend_on_the_band_count(threads):
     table[:, :40] = 0.05
     g = rng.uniform(0.2, 1, (h, w)).astype(np.float32)
     outs = []
-    old = numba.get_num_threads()
-    try:
-        for n in (1, threads):
-            numba.set_num_threads(n)
-            ux, uy, vx, vy = fx.copy(), fy.copy(), fx.copy(), fy.copy()
-            d = [np.zeros((h, w), np.float32) for _ in range(4)]
-            act = np.ones((3, 6), np.uint8)
-            r1 = K.aei_inner_w(coef, 2, ux, uy, vx, vy, ox, oy, s, *d, 0.2, 0.03, 0.3, 0.125, 0.001, 1, 10, 0.0,
-                               0.01, act, g)
-            us, vs = s.copy(), s.copy()
-            ds = [np.zeros((h, w), np.float32) for _ in range(2)]
-            a2 = np.ones((3, 6), np.uint8)
-            r2 = K.aei_inner_s_search(table, us, vs, *ds, 0.3, 0.3, 0.125, 10, 0.0, 0.003, a2, g)
-            outs.append((r1, r2, act, a2, ux, uy, vx, vy, *d, us, vs, *ds))
-    finally:
-        numba.set_num_threads(old)
+    for n in (1, bands):
+        ux, uy, vx, vy = fx.copy(), fy.copy(), fx.copy(), fy.copy()
+        d = [np.zeros((h, w), np.float32) for _ in range(4)]
+        act = np.ones((3, 6), np.uint8)
+        r1 = K._aei_inner_w(coef, 2, ux, uy, vx, vy, ox, oy, s, *d, 0.2, 0.03, 0.3, 0.125, 0.001, 1, 10, 0.0,
+                            0.01, act, g, n)
+        us, vs = s.copy(), s.copy()
+        ds = [np.zeros((h, w), np.float32) for _ in range(2)]
+        a2 = np.ones((3, 6), np.uint8)
+        r2 = K._aei_inner_s_search(table, us, vs, *ds, 0.3, 0.3, 0.125, 10, 0.0, 0.003, a2, g, n)
+        outs.append((r1, r2, act, a2, ux, uy, vx, vy, *d, us, vs, *ds))
     assert outs[0][0][1] < outs[0][0][0] * 18 and outs[0][1][1] < outs[0][1][0] * 18   # some tiles switched off
     for a, b in zip(*outs, strict=True):
         np.testing.assert_array_equal(a, b)
