@@ -166,7 +166,10 @@ def test_closed_downstream_pipe_is_quiet(tv):
 def test_ctrl_c_finishes_the_output_cleanly(tv, tmp_path):
     out = tmp_path / "o.tvf"
     p = producer(200, delay=0.02, start_new_session=True)
-    conv = subprocess.Popen([tv("tv-convert"), "-o", str(out)], stdin=p.stdout, stderr=subprocess.PIPE)
+    # SIGINT at its default in the child: a test run started in the background (an `&` job of a
+    # non-interactive shell) ignores SIGINT, children inherit that, and Python then installs no handler
+    conv = subprocess.Popen([tv("tv-convert"), "-o", str(out)], stdin=p.stdout, stderr=subprocess.PIPE,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     p.stdout.close()
     time.sleep(1.5)
     conv.send_signal(signal.SIGINT)

@@ -564,8 +564,10 @@ def _ctrl_c(t: Target, base: Stream, d: pathlib.Path) -> Cell:
     half = Stream(base.header, base.records[: max(len(base.records) // 2, 1)], True)
     part = _write(d, "half.tvf", half.bytes(end=False))
     prod = subprocess.Popen([sys.executable, "-c", SLOW_PRODUCER, part, str(TIMEOUT)], stdout=subprocess.PIPE)
+    # SIGINT at its default in the child, whatever pytest inherited (a background job ignores it)
     cmd = subprocess.Popen(t.argv(["-"], "-" if t.frames_out else str(d / "out.tvf"), d), stdin=prod.stdout,
-                           stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+                           stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                           preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     prod.stdout.close()
     got, err = bytearray(), bytearray()
 

@@ -547,6 +547,8 @@ def track_blob(source: np.ndarray, blob: Blob, target: Target, angles, *, plain:
         if best is None or v > best[0]:
             best = (v, a, cx, cy)
     v, a, cx, cy = best
+    if not (math.isfinite(cx) and math.isfinite(cy)):
+        return None  # no placement in the window scored: none of the target's moving pixels lies near the blob
     if refine_angle:
         step = math.radians(4.0)
         while step >= math.radians(0.25) - 1e-12:
