@@ -642,6 +642,29 @@ def _tile(ring, t0, n, W, kbin, realbin, ctab, stab, combo_idx, combo_conj, comb
                 b[c] = sb[c]
 
 
+@njit(cache=True)
+def _ntiles(ring, th, tw, row_len):
+    """Tiles of ``th`` rows x ``tw`` samples over a frame of ``ring.shape[1] // row_len`` rows."""
+    rows = ring.shape[1] // row_len
+    return ((rows + th - 1) // th) * ((row_len + tw - 1) // tw)
+
+
+@njit(cache=True)
+def _tile_at(tile, ring, t0, n, W, kbin, realbin, ctab, stab, combo_idx, combo_conj, combo_w, plain, ends, re, im,
+             stale, tau, check_finite, th, tw, row_len, dcoff, out, mode):
+    """Tile number ``tile`` (row-major) of :func:`sdft_chunk`: its bounds, then :func:`_tile`."""
+    npix = ring.shape[1]
+    rows = npix // row_len
+    ntx = (row_len + tw - 1) // tw
+    ty = tile // ntx
+    tx = tile - ty * ntx
+    r0 = ty * th
+    c0 = tx * tw
+    _tile(ring, t0, n, W, kbin, realbin, ctab, stab, combo_idx, combo_conj, combo_w, plain, ends, re, im, stale,
+          tile, tau, check_finite, r0, min(r0 + th, rows), c0, min(c0 + tw, row_len), row_len, dcoff, out, mode,
+          out.shape[2] == npix)
+
+
 @njit(cache=True, parallel=True)
 def sdft_chunk(ring, t0, n, W, kbin, realbin, ctab, stab, combo_idx, combo_conj, combo_w, plain, ends, re, im,
                stale, tau, check_finite, th, tw, row_len, dcoff, out, mode):
@@ -698,20 +721,9 @@ def sdft_chunk(ring, t0, n, W, kbin, realbin, ctab, stab, combo_idx, combo_conj,
     mode : ndarray (ntiles,) int8
         Set per tile: 0 slid, 1 static (skipped), 2 non-finite (direct).
     """
-    npix = ring.shape[1]
-    power = out.shape[2] == npix
-    rows = npix // row_len
-    nty = (rows + th - 1) // th
-    ntx = (row_len + tw - 1) // tw
-    for tile in prange(nty * ntx):
-        ty = tile // ntx
-        tx = tile - ty * ntx
-        r0 = ty * th
-        r1 = min(r0 + th, rows)
-        c0 = tx * tw
-        c1 = min(c0 + tw, row_len)
-        _tile(ring, t0, n, W, kbin, realbin, ctab, stab, combo_idx, combo_conj, combo_w, plain, ends, re, im, stale,
-              tile, tau, check_finite, r0, r1, c0, c1, row_len, dcoff, out, mode, power)
+    for tile in prange(_ntiles(ring, th, tw, row_len)):
+        _tile_at(tile, ring, t0, n, W, kbin, realbin, ctab, stab, combo_idx, combo_conj, combo_w, plain, ends, re, im,
+                 stale, tau, check_finite, th, tw, row_len, dcoff, out, mode)
 
 
 @njit(cache=True)
@@ -719,20 +731,9 @@ def sdft_chunk_serial(ring, t0, n, W, kbin, realbin, ctab, stab, combo_idx, comb
                       im, stale, tau, check_finite, th, tw, row_len, dcoff, out, mode):
     """:func:`sdft_chunk` on one thread (small work: a parallel launch costs
     more than it saves)."""
-    npix = ring.shape[1]
-    power = out.shape[2] == npix
-    rows = npix // row_len
-    nty = (rows + th - 1) // th
-    ntx = (row_len + tw - 1) // tw
-    for tile in range(nty * ntx):
-        ty = tile // ntx
-        tx = tile - ty * ntx
-        r0 = ty * th
-        r1 = min(r0 + th, rows)
-        c0 = tx * tw
-        c1 = min(c0 + tw, row_len)
-        _tile(ring, t0, n, W, kbin, realbin, ctab, stab, combo_idx, combo_conj, combo_w, plain, ends, re, im, stale,
-              tile, tau, check_finite, r0, r1, c0, c1, row_len, dcoff, out, mode, power)
+    for tile in range(_ntiles(ring, th, tw, row_len)):
+        _tile_at(tile, ring, t0, n, W, kbin, realbin, ctab, stab, combo_idx, combo_conj, combo_w, plain, ends, re, im,
+                 stale, tau, check_finite, th, tw, row_len, dcoff, out, mode)
 
 
 

@@ -136,76 +136,57 @@ def _segment_lut(ring, slots, w, off, n, o, ac, lut, quantise, top):
     return clipped
 
 
+@njit(cache=True, nogil=True)
+def _gather_tile(t, ring, slots, w, out, acc, wc, th, tw, dyn, prev, lut, quantise, top):
+    """Tile ``t`` of :func:`gather` (its own scratch in ``acc``: tiles never overlap); returns the number of
+    clipped samples. ``lut`` None: samples as they are (Numba compiles that variant without the LUT branch,
+    which would not type for float samples); else integer samples decoded through it."""
+    N = out.shape[0]
+    H = N // wc
+    ntc = (wc + tw - 1) // tw
+    tr = t // ntc
+    tc = t - tr * ntc
+    r0 = tr * th
+    r1 = min(H, r0 + th)
+    c0 = tc * tw
+    c1 = min(wc, c0 + tw)
+    if tw >= wc:
+        segs = 1
+        seglen = (r1 - r0) * wc
+    else:
+        segs = r1 - r0
+        seglen = c1 - c0
+    first = r0 * wc + c0
+    ac = acc[first:first + min(_CHUNK, seglen)]
+    n = 0
+    for s in range(segs):
+        off = (r0 + s) * wc + c0
+        o = out[off:off + seglen]
+        if not dyn[t]:
+            p = prev[off:off + seglen]
+            for i in range(seglen):
+                o[i] = p[i]
+        elif lut is None:
+            n += _segment_plain(ring, slots, w, off, seglen, o, ac, lut, quantise, top)
+        else:
+            n += _segment_lut(ring, slots, w, off, seglen, o, ac, lut, quantise, top)
+    return n
+
+
 @njit(cache=True, nogil=True, parallel=True)
 def _gather_plain(ring, slots, w, out, acc, wc, th, tw, dyn, prev, clipped, lut, quantise, top):
     """:func:`gather` without a LUT (``top`` in the accumulator's type)."""
-    N = out.shape[0]
-    H = N // wc
-    ntr = (H + th - 1) // th
-    ntc = (wc + tw - 1) // tw
-    full = tw >= wc
-    for t in prange(ntr * ntc):
-        tr = t // ntc
-        tc = t - tr * ntc
-        r0 = tr * th
-        r1 = min(H, r0 + th)
-        c0 = tc * tw
-        c1 = min(wc, c0 + tw)
-        if full:
-            segs = 1
-            seglen = (r1 - r0) * wc
-        else:
-            segs = r1 - r0
-            seglen = c1 - c0
-        first = r0 * wc + c0
-        ac = acc[first:first + min(_CHUNK, seglen)]  # this tile's own scratch: tiles never overlap
-        n = 0
-        for s in range(segs):
-            off = (r0 + s) * wc + c0
-            o = out[off:off + seglen]
-            if dyn[t]:
-                n += _segment_plain(ring, slots, w, off, seglen, o, ac, lut, quantise, top)
-            else:
-                p = prev[off:off + seglen]
-                for i in range(seglen):
-                    o[i] = p[i]
-        clipped[t] = n
+    ntiles = ((out.shape[0] // wc + th - 1) // th) * ((wc + tw - 1) // tw)
+    for t in prange(ntiles):
+        clipped[t] = _gather_tile(t, ring, slots, w, out, acc, wc, th, tw, dyn, prev, None, quantise, top)
 
 
 @njit(cache=True, nogil=True, parallel=True)
 def _gather_lut(ring, slots, w, out, acc, wc, th, tw, dyn, prev, clipped, lut, quantise, top):
     """:func:`gather` through a LUT."""
-    N = out.shape[0]
-    H = N // wc
-    ntr = (H + th - 1) // th
-    ntc = (wc + tw - 1) // tw
-    full = tw >= wc
-    for t in prange(ntr * ntc):
-        tr = t // ntc
-        tc = t - tr * ntc
-        r0 = tr * th
-        r1 = min(H, r0 + th)
-        c0 = tc * tw
-        c1 = min(wc, c0 + tw)
-        if full:
-            segs = 1
-            seglen = (r1 - r0) * wc
-        else:
-            segs = r1 - r0
-            seglen = c1 - c0
-        first = r0 * wc + c0
-        ac = acc[first:first + min(_CHUNK, seglen)]  # this tile's own scratch: tiles never overlap
-        n = 0
-        for s in range(segs):
-            off = (r0 + s) * wc + c0
-            o = out[off:off + seglen]
-            if dyn[t]:
-                n += _segment_lut(ring, slots, w, off, seglen, o, ac, lut, quantise, top)
-            else:
-                p = prev[off:off + seglen]
-                for i in range(seglen):
-                    o[i] = p[i]
-        clipped[t] = n
+    ntiles = ((out.shape[0] // wc + th - 1) // th) * ((wc + tw - 1) // tw)
+    for t in prange(ntiles):
+        clipped[t] = _gather_tile(t, ring, slots, w, out, acc, wc, th, tw, dyn, prev, lut, quantise, top)
 
 
 def gather(ring, slots, w, out, acc, wc, th, tw, dyn, prev, clipped, lut, quantise, top):
