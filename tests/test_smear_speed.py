@@ -161,9 +161,10 @@ def test_masked_search_finds_a_known_placement_and_agrees_with_the_full_correlat
     assert vf == pytest.approx(v, abs=1e-9) and fx == pytest.approx(cx, abs=1e-6) and fy == pytest.approx(cy, abs=1e-6)
 
 
-def test_both_directions_tracked_at_once_give_what_one_thread_gives():
-    """Both directions of every pair are tracked at once with threads > 1 (each with its share of the threads):
-    the output, the counts and the automatic foreground equal those of one thread doing everything in turn; and
+def test_both_directions_tracked_at_once_give_what_one_thread_gives(monkeypatch):
+    """Both directions of every pair are tracked at once with threads > 1 (each with its share of the threads),
+    their TV-L1 corrections (3 boxes per pair at first) at once too (tv-aeiflow's kernels release the GIL): the
+    output, the counts and the automatic foreground equal those of one thread doing everything in turn; and
     the smear is there (a textured square moving 6 px per frame leaves a trail to each side)."""
     from tvtools.smear import Smearer, SmearParams
 
@@ -176,6 +177,10 @@ def test_both_directions_tracked_at_once_give_what_one_thread_gives():
             x, y = x0 + k * vx, y0 + k * vy
             frames[k, y : y + 14, x : x + 14] = tex[y0 : y0 + 14, x0 : x0 + 14]
     plate = np.full((H, W), 0.1, np.float32)
+    import tvtools.smear.correction as corr
+
+    boxes, real = [], corr._boxes
+    monkeypatch.setattr(corr, "_boxes", lambda *a: boxes.append(len(real(*a))) or real(*a))
     outs, stats, fgs = [], [], []
     for threads in (1, 2):
         sm = Smearer(plate, SmearParams(shutter=0.5, threads=threads, foreground="auto", refine="fast"))
@@ -188,6 +193,7 @@ def test_both_directions_tracked_at_once_give_what_one_thread_gives():
     np.testing.assert_array_equal(outs[0], outs[1])
     assert stats[0] == stats[1] and stats[0][0] == 3 * 2 * (n - 1)
     np.testing.assert_array_equal(fgs[0], fgs[1])
+    assert max(boxes) >= 3  # the corrections had several boxes to solve at once
     # frame 2's first square covers columns 22..35 of rows 10..23; a quarter period each way, its trail 1.5 px
     assert frames[2, 15, 21] == frames[2, 15, 36] == np.float32(0.1)
     assert outs[0][2, 15, 21] > 0.15 and outs[0][2, 15, 36] > 0.15
@@ -212,8 +218,9 @@ def test_partial_transforms_equal_scipy_fft():
 
 
 def test_correction_boxes_in_turn_equal_boxes_in_threads():
-    """The split correction's boxes solved one after the other with all the threads (tv-aeiflow's kernels hold
-    the GIL) give the flows that boxes in parallel threads give, and both recover the known shift."""
+    """The split correction's boxes solved one after the other with all the threads give the flows that boxes in
+    parallel threads (one Numba thread each, at once: tv-aeiflow's two-frame kernels release the GIL) give, and
+    both recover the known shift."""
     pred, actual, region = _two_patches(shift=(-0.5, 0.7))
     par = correction_flow(pred, actual, region, preset="fast", max_motion=8.0, threads=2)
     seq = correction_flow(pred, actual, region, preset="fast", max_motion=8.0, threads=2, box_threads=False)
@@ -224,3 +231,84 @@ def test_correction_boxes_in_turn_equal_boxes_in_threads():
     ys, xs = np.nonzero(ndimage.binary_erosion(region, iterations=8))
     cx, cy = corrected(xs.astype(float), ys.astype(float), seq, limit=8.0)
     assert abs(np.median(cx - xs) + 0.5) < 0.1 and abs(np.median(cy - ys) - 0.7) < 0.1
+
+
+TWO_FRAME_KERNELS = ("warp3", "warp3_cubic", "_tvl1_inner", "median5", "median_filter")
+
+
+def test_two_frame_kernels_release_the_gil_and_the_layer_takes_concurrent_calls():
+    """The kernels of tv-aeiflow's two-frame TV-L1 (what the correction calls) are compiled without the GIL, and
+    after a parallel launch the threading layer is one that takes parallel regions from several threads at once
+    (omp here; workqueue would not, and concurrent_safe says so)."""
+    import numba
+
+    from tvtools.aeiflow import _kernels as K
+
+    for name in TWO_FRAME_KERNELS:
+        opts = getattr(K, name).targetoptions
+        assert opts.get("nogil") is True and opts.get("cache", True), name
+    u = np.random.default_rng(1).random((20, 20)).astype(np.float32)
+    out = np.empty_like(u)
+    K.median5(u, K.MEDIAN25, out)
+    np.testing.assert_array_equal(out[2:-2, 2:-2], ndimage.median_filter(u, 5)[2:-2, 2:-2])
+    layer = numba.threading_layer()
+    assert K.concurrent_safe() is (layer in ("omp", "tbb"))
+    assert layer in ("omp", "tbb", "workqueue")
+    # in a fresh process, before any parallel launch, concurrent_safe makes one to learn the layer
+    import subprocess
+    import sys
+
+    code = ("import numba\nfrom tvtools.aeiflow import _kernels as K\nok = K.concurrent_safe()\n"
+            "print(ok, numba.threading_layer())")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split()
+    assert out == [str(layer in ("omp", "tbb")), layer]
+
+
+def test_tvl1_solves_in_threads_at_once_equal_solves_in_turn():
+    """Four different pairs solved at once in four Python threads (1 and 2 Numba threads each) give bit for bit
+    the flows of the same solves one after the other, and each recovers its known shift."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    shifts = [(0.6, -0.4), (-0.5, 0.7), (1.2, 0.3), (-0.8, -1.1)]
+    pairs = [_two_patches(shift=sh, seed=10 + k)[:2] for k, sh in enumerate(shifts)]
+    seq = [tvl1_flow(a, b, preset="fast", max_motion=8.0, threads=1) for a, b in pairs]
+    for nthreads in (1, 2):
+        with ThreadPoolExecutor(4) as pool:
+            par = list(pool.map(lambda ab, n=nthreads: tvl1_flow(*ab, preset="fast", max_motion=8.0, threads=n),
+                                pairs))
+        for f, g in zip(par, seq, strict=True):
+            np.testing.assert_array_equal(f, g)
+    _, _, region = _two_patches()
+    inner = ndimage.binary_erosion(region, iterations=8)
+    for f, (dx, dy) in zip(seq, shifts, strict=True):
+        assert abs(np.median(f[..., 0][inner]) - dx) < 0.1 and abs(np.median(f[..., 1][inner]) - dy) < 0.1
+
+
+def test_correction_without_a_thread_safe_layer_solves_in_turn(monkeypatch):
+    """Where the threading layer cannot take concurrent parallel regions (workqueue), the boxes are solved one
+    after the other in the calling thread and tv-aeiflow runs one solve at a time (its lock), with the same
+    flows as the boxes in threads."""
+    import threading
+
+    import tvtools.aeiflow.api as aei
+    from tvtools.aeiflow import _kernels as K
+    from tvtools.aeiflow import solver
+
+    pred, actual, region = _two_patches(shift=(0.4, 0.5))
+    par = correction_flow(pred, actual, region, preset="fast", max_motion=8.0, threads=2)
+    callers, held = [], []
+    real = solver.solve_tvl1
+
+    def spy(*a, **kw):
+        callers.append(threading.get_ident())
+        held.append(aei._SOLVE_LOCK.locked())
+        return real(*a, **kw)
+
+    monkeypatch.setattr(K, "concurrent_safe", lambda: False)
+    monkeypatch.setattr(solver, "solve_tvl1", spy)
+    seq = correction_flow(pred, actual, region, preset="fast", max_motion=8.0, threads=2)
+    assert len(callers) == 2 and set(callers) == {threading.get_ident()} and all(held)
+    assert not aei._SOLVE_LOCK.locked()
+    for (fa, oa), (fb, ob) in zip(par, seq, strict=True):
+        assert oa == ob
+        np.testing.assert_array_equal(fa, fb)

@@ -26,7 +26,12 @@ Every kernel has a plain numpy counterpart of the same name in
   per iteration (see the comment above :func:`_irls2_step`); the kernel
   tests bound the difference to the float64 references;
 * :func:`median5` (the two-frame solver's 5x5 median) has no counterpart of
-  its own: its reference is :func:`median_filter` with radius 2 (same values).
+  its own: its reference is :func:`median_filter` with radius 2 (same values);
+* the kernels of the two-frame TV-L1 path (:func:`warp3`, :func:`warp3_cubic`,
+  :func:`tvl1_inner`, :func:`median5`, :func:`median_filter`) release Python's
+  GIL (``nogil``), so that solves in several Python threads run at once (tv-smear's
+  boxes and directions); parallel regions entered from several threads at once
+  need a thread-safe threading layer (:func:`concurrent_safe`).
 """
 
 from __future__ import annotations
@@ -54,6 +59,27 @@ FAST = {"nsz", "arcp", "contract", "afn", "reassoc"}
 F0 = np.float32(0.0)
 F1 = np.float32(1.0)
 SBIG = np.float32(3e38)
+
+
+#: Numba threading layers whose parallel regions may be entered from several Python threads at once
+#: (``workqueue`` may not: a concurrent launch aborts the process).
+CONCURRENT_LAYERS = ("omp", "tbb")
+
+
+def concurrent_safe() -> bool:
+    """Whether the GIL-free parallel kernels here may run in several Python threads at once: Numba's
+    threading layer is one of :data:`CONCURRENT_LAYERS`. The layer is chosen at the first parallel launch;
+    before that, one tiny launch (a 1 x 1 :func:`warp3`) chooses it."""
+    import numba
+
+    try:
+        layer = numba.threading_layer()
+    except ValueError:  # no parallel kernel has run yet
+        img3 = np.zeros((1, 1, 3), np.float32)
+        z = np.zeros((1, 1), np.float32)
+        warp3(img3, z, z, np.empty_like(img3))
+        layer = numba.threading_layer()
+    return layer in CONCURRENT_LAYERS
 
 
 # -- look-ups -----------------------------------------------------------------
@@ -95,7 +121,7 @@ def _sample1(img3, x, y):
             + (1.0 - fx) * fy * img3[r1, c0, 0] + fx * fy * img3[r1, c1, 0])
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, parallel=True, nogil=True)
 def warp3(img3, fx, fy, out):
     """``out[r, c, :] = img3`` sampled at (c + fx[r, c], r + fy[r, c])."""
     h, w = fx.shape
@@ -140,7 +166,7 @@ def _bspline_taps(x, n):
     return i - 1, w0, w1, w2, w3
 
 
-@njit(cache=True, parallel=True, error_model="numpy")
+@njit(cache=True, parallel=True, nogil=True, error_model="numpy")
 def warp3_cubic(coef3, fx, fy, out):
     """Cubic B-spline warp of the 3 channels: ``coef3`` holds each channel's
     spline coefficients (``scipy.ndimage.spline_filter``, order 3);
@@ -846,7 +872,7 @@ def _tvl1_bands(bands, spans, count, rho_c, gx, gy, u1, u2, p11, p12, p21, p22, 
             _dual2_row(r, h, w, spans, count, u1[r], un, u2[r], vn, p11[r], p12[r], p21[r], p22[r], step, g[r])
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _tvl1_inner(rho_c, gx, gy, u1, u2, p11, p12, p21, p22, lt, theta, tau, n_iter, tol, tile_tol, active, g,
                 nthreads):
     h, w = u1.shape
@@ -962,7 +988,7 @@ def _select(buf, n, k):
     return buf[k]
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, parallel=True, nogil=True)
 def median_filter(u, radius, out):
     """Median over the (2 radius + 1)^2 window, clipped at the border (the
     window shrinks; with an even count the mean of the two middle values)."""
@@ -1039,7 +1065,7 @@ def _median_px(u, r, c, radius, buf):
     return 0.5 * (lo + hi)
 
 
-@njit(cache=True, parallel=True, error_model="numpy")
+@njit(cache=True, parallel=True, nogil=True, error_model="numpy")
 def median5(u, network, out):
     """5x5 median of float32 ``u`` into ``out``, the same values as :func:`median_filter` with
     radius 2 (the window clipped at the border); ``network``: :data:`MEDIAN25`."""

@@ -13,6 +13,7 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import json
+import threading
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -95,6 +96,20 @@ def _threads(n: int | None):
         yield
     finally:
         numba.set_num_threads(old)
+
+
+_SOLVE_LOCK = threading.Lock()
+
+
+def _exclusive(backend: str):
+    """The guard of :func:`tvl1_flow`'s GIL-free kernels: nothing where Numba's threading layer lets several
+    Python threads enter parallel regions at once (omp, tbb: :func:`~tvtools.aeiflow._kernels.concurrent_safe`);
+    elsewhere (workqueue) one solve at a time, process-wide."""
+    if backend != "numba":
+        return contextlib.nullcontext()
+    from . import _kernels
+
+    return contextlib.nullcontext() if _kernels.concurrent_safe() else _SOLVE_LOCK
 
 
 def _params(mode: str, name: str, overrides: dict) -> Params:
@@ -186,7 +201,7 @@ def tvl1_flow(i0, i1, *, preset: str = "balanced", alpha: float | None = None, t
         if init.shape != a.shape + (2,) or not np.isfinite(init).all():
             raise InputError(f"init must be a finite ({a.shape[0]}, {a.shape[1]}, 2) flow")
     (a, b), _, _ = normalise(a, b)
-    with _threads(threads):
+    with _exclusive(backend), _threads(threads):
         flow, info = solve_tvl1(a, b, p, init=init, kernels=backend)
     flow = np.nan_to_num(flow, nan=0.0, posinf=0.0, neginf=0.0)
     return (flow, info) if return_info else flow

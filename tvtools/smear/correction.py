@@ -93,6 +93,13 @@ def _span(*crops) -> tuple[float, float]:
     return lo, (hi - lo if hi - lo > 1e-12 else 1.0)
 
 
+def _overlap_ok() -> bool:
+    """Whether tv-aeiflow's TV-L1 may run in several Python threads at once (its threading layer)."""
+    from tvtools.aeiflow._kernels import concurrent_safe
+
+    return concurrent_safe()
+
+
 def correction_flow(pred: np.ndarray, gray_b: np.ndarray, region: np.ndarray, *, preset: str = "fast",
                     max_motion: float = 8.0, margin: int = 12, threads: int | None = None, split: bool = True,
                     box_threads: bool = True):
@@ -109,8 +116,11 @@ def correction_flow(pred: np.ndarray, gray_b: np.ndarray, region: np.ndarray, *,
     itself (the flows still differ a little near the boxes' edges and by the solver's tiles and early stops).
     ``split=False``: the one box (the previous behaviour). ``threads``: boxes solved at once, one Numba thread
     each (default: the cores; 1: one after the other); with ``split=False``, tv-aeiflow's threads.
-    ``box_threads=False``: the boxes one after the other, each with ``threads`` Numba threads (tv-aeiflow's
-    kernels hold Python's GIL, so boxes in Python threads run their kernels in turn)."""
+    ``box_threads=False``: the boxes one after the other, each with ``threads`` Numba threads. tv-aeiflow's
+    two-frame kernels release Python's GIL, so boxes in Python threads run at once; where Numba's threading
+    layer cannot take parallel regions from several threads at once (workqueue:
+    :func:`tvtools.aeiflow._kernels.concurrent_safe`), the boxes run one after the other. The flows do not
+    depend on any of this (tv-aeiflow's results do not depend on its thread count)."""
     from tvtools.aeiflow.api import tvl1_flow
     from tvtools.aeiflow.params import preset as aei_preset
 
@@ -139,7 +149,7 @@ def correction_flow(pred: np.ndarray, gray_b: np.ndarray, region: np.ndarray, *,
                          edge=p.edge / k ** p.edge_power if p.edge > 0 else None)
         return flow, (by0, bx0)
 
-    if len(boxes) > 1 and n > 1 and box_threads:
+    if len(boxes) > 1 and n > 1 and box_threads and _overlap_ok():
         # the boxes in parallel, one Numba thread each (small boxes gain little from threads of their own);
         # the largest first. tv-aeiflow's result does not depend on its thread count
         from concurrent.futures import ThreadPoolExecutor
