@@ -17,8 +17,9 @@ over [t_k - s/2, t_k + s/2] the reference, on the middle frames. Rows:
 Defaults (the issue's check): the default stopmotion scene (``motion`` mixed, translate, arc, rotate;
 320x240 mono uint16, 24 frames at 24 fps, 0.1 ms exposures, as ``tv-capture --scene stopmotion
 --param fps=24 --param motion=M --size 320x240 --fps 24 --exposure 0.1ms --frames 24 --dtype uint16``
-renders them), tv-smear with no option beside the sharp input, PSNR against the scene's exposure over
-[t - s/2, t + s/2] on frames 4-19.
+renders them), tv-smear with no option beside the sharp input and ``--edge-motion full`` (Eq. 5's full
+motion, the defaults before session 6), PSNR against the scene's exposure over [t - s/2, t + s/2] on frames
+4-19.
 
 PSNR (dB, peak 1) and SSIM (tvtools.smear.metrics, Gaussian window; equal to scikit-image's) of linear
 values, and the margin of the best tv-smear row over (c).
@@ -153,7 +154,8 @@ def defaults(out_dir, motions=("mixed", "translate", "arc", "rotate")):
     """The issue's check, through the commands: ``tv-capture`` renders the default stopmotion scene (uint16
     mono, 0.1 ms snapshots), ``tv-smear`` runs with no option; PSNR against the scene's exposure over
     [t - s/2, t + s/2] (t: each frame's mid-exposure time) on frames 4-19.
-    Returns (motion, PSNR of the output, PSNR of the sharp input, tv-smear's wall seconds per frame)."""
+    Returns (motion, PSNR of the output, PSNR of the sharp input, tv-smear's wall seconds per frame, PSNR of the
+    output with ``--edge-motion full``)."""
     from tvtools.frames import read_all
     from tvtools.scenes import get_scene
     from tvtools.smear.metrics import psnr
@@ -169,15 +171,20 @@ def defaults(out_dir, motions=("mixed", "translate", "arc", "rotate")):
         t0 = time.perf_counter()
         subprocess.run([os.path.join(bindir, "tv-smear"), "-q", "-i", inp, "-o", out], check=True)
         sec = (time.perf_counter() - t0) / n
+        full = out.replace("_smear.tvf", "_smear_full.tvf")
+        subprocess.run([os.path.join(bindir, "tv-smear"), "-q", "-i", inp, "--edge-motion", "full", "-o", full],
+                       check=True)
         _, sharp, metas = read_all(inp)
         _, blur, _ = read_all(out)
+        _, blur_full, _ = read_all(full)
         sc = get_scene("stopmotion", width=w, height=h, fps=FPS, motion=motion)
         # one PSNR over the 16 frames together (the mean squared error of all of them)
         true = np.stack([np.asarray(sc.exposure(metas[k].t_mid - SHUTTER / 2, metas[k].t_mid + SHUTTER / 2),
                                     np.float64).reshape(h, w) for k in ev])
         b = np.stack([np.asarray(blur[k], np.float64).reshape(h, w) for k in ev]) / 65535
         a = np.stack([np.asarray(sharp[k], np.float64).reshape(h, w) for k in ev]) / 65535
-        rows.append((motion, psnr(b, true), psnr(a, true), sec))
+        bf = np.stack([np.asarray(blur_full[k], np.float64).reshape(h, w) for k in ev]) / 65535
+        rows.append((motion, psnr(b, true), psnr(a, true), sec, psnr(bf, true)))
     return rows
 
 
@@ -202,33 +209,45 @@ def speed(out_dir, quick):
         kw = dict(extra)
         stills, _, plate = render(out_dir, motion, w, h, n, [], **kw)
         rows.append((name, *time_ours_ffmpeg(stills, estimate_plate)))
+        if extra.get("puppets") == 3:
+            # the same busy frames on one thread (blobs, directions and TV-L1 boxes one after the other): what
+            # the threads gain, in the same run; ffmpeg's time is the row above's
+            one = time_ours_ffmpeg(stills, estimate_plate, threads=1, paths=("linear",), ffmpeg=False)
+            rows.append((name.replace("busy", "busy, 1 thread"), *one[:2], rows[-1][3], *one[3:]))
     static = np.repeat(stills[:1], n, axis=0)
     rows.append(("static (no motion)", *time_ours_ffmpeg(static, estimate_plate)))
     return rows
 
 
-def time_ours_ffmpeg(stills, estimate_plate):
-    """(linear s/frame, spline s/frame, ffmpeg s/frame, plate s/frame) on these frames."""
+def time_ours_ffmpeg(stills, estimate_plate, threads=None, paths=("linear", "spline"), ffmpeg=True):
+    """(linear s/frame, spline s/frame, ffmpeg s/frame, plate s/frame, linear CPU s/frame: the process's user +
+    system time, all threads) on these frames; NaN for a path not in ``paths`` (ffmpeg: not run)."""
     from tvtools.smear import Smearer, SmearParams
 
     n = stills.shape[0]
-    res = {}
+    res = {"linear": math.nan, "spline": math.nan}
+    cpu = math.nan
     t0 = time.perf_counter()
     plate = estimate_plate(stills, "mode", value_range=1.0)
     tplate = (time.perf_counter() - t0) / n
-    for path in ("linear", "spline"):
-        warm = Smearer(plate, SmearParams(shutter=SHUTTER, path=path, value_range=1.0))
+    for path in paths:
+        prm = dict(shutter=SHUTTER, path=path, value_range=1.0, threads=threads)
+        warm = Smearer(plate, SmearParams(**prm))
         for i in range(min(3, n)):  # warm-up: every kernel of the tracking loaded (a long clip pays that once)
             warm.push(stills[i], i / FPS)
         warm.finish()
-        sm = Smearer(plate, SmearParams(shutter=SHUTTER, path=path, value_range=1.0))
+        sm = Smearer(plate, SmearParams(**prm))
         sm.push(stills[0], 0.0)
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         k = 0
         for i in range(1, n):
             k += len(sm.push(stills[i], i / FPS))
         k += len(sm.finish())
         res[path] = (time.perf_counter() - t0) / max(k, 1)
+        if path == "linear":
+            cpu = (time.process_time() - c0) / max(k, 1)
+    if not ffmpeg:
+        return res["linear"], res["spline"], math.nan, tplate, cpu
     h, w = stills.shape[1:3]
     y4m = (np.clip(stills, 0, 1) * 255 + 0.5).astype(np.uint8).tobytes()
     vf = f"{MINTERP.format(fps=FPS * 8)},tmix=frames=5,select=eq(mod(n\\,8)\\,2)"
@@ -237,7 +256,7 @@ def time_ours_ffmpeg(stills, estimate_plate):
                     str(FPS), "-i", "-", "-vf", vf, "-fps_mode", "passthrough", "-f", "null", "-"], input=y4m,
                    check=True, capture_output=True)
     tff = (time.perf_counter() - t0) / n
-    return res["linear"], res["spline"], tff, tplate
+    return res["linear"], res["spline"], tff, tplate, cpu
 
 
 def real_clip(out_dir):
@@ -279,10 +298,12 @@ def main(argv=None):
           f"python {sys.version.split()[0]}")
     print("\n## defaults: the default stopmotion scene, 320x240 mono uint16, 24 frames, tv-smear with no option "
           "(PSNR dB of frames 4-19 together)\n")
-    print("| motion | tv-smear defaults | sharp input | margin | s/frame |")
-    print("| --- | --- | --- | --- | --- |")
-    for motion, po, ps, sec in defaults(a.out, ("mixed",) if a.quick else ("mixed", "translate", "arc", "rotate")):
-        print(f"| {motion} | {po:.2f} | {ps:.2f} | {po - ps:+.2f} | {sec:.3f} |", flush=True)
+    print("| motion | tv-smear defaults | sharp input | margin | s/frame | --edge-motion full (margin) |")
+    print("| --- | --- | --- | --- | --- | --- |")
+    for motion, po, ps, sec, pf in defaults(a.out, ("mixed",) if a.quick else ("mixed", "translate", "arc",
+                                                                                 "rotate")):
+        print(f"| {motion} | {po:.2f} | {ps:.2f} | {po - ps:+.2f} | {sec:.3f} | {pf:.2f} ({pf - ps:+.2f}) |",
+              flush=True)
     print(f"\n## accuracy: {w}x{h} colour, 24 fps, shutter 1/48 s, {a.frames} frames (PSNR dB / SSIM; s/frame)\n")
     rows = accuracy(a.out, w, h, a.frames, a.quick)
     names = list(rows[0][1])
@@ -304,11 +325,16 @@ def main(argv=None):
                        f"{best[0] - others:+.2f} dB over the best peer")
     print("\n" + "\n".join(margins))
     print("\n## speed: 640x480 colour, seconds per frame (ratio to ffmpeg minterpolate+tmix)\n")
-    print("| scene | tv-smear linear | tv-smear spline | ffmpeg minterpolate+tmix | mode plate (once) |")
-    print("| --- | --- | --- | --- | --- |")
+    print("| scene | tv-smear linear | tv-smear spline | ffmpeg minterpolate+tmix | mode plate (once) | "
+          "CPU s/frame, linear |")
+    print("| --- | --- | --- | --- | --- | --- |")
     sp = speed(a.out, a.quick)
-    for name, lin, spl, tff, tpl in sp:
-        print(f"| {name} | {lin:.3f} ({lin / tff:.2f}x) | {spl:.3f} ({spl / tff:.2f}x) | {tff:.3f} | {tpl:.3f} |")
+
+    def cell(v, tff):
+        return f"{v:.3f} ({v / tff:.2f}x)" if math.isfinite(v) else "-"
+
+    for name, lin, spl, tff, tpl, cpu in sp:
+        print(f"| {name} | {cell(lin, tff)} | {cell(spl, tff)} | {tff:.3f} | {tpl:.3f} | {cpu:.3f} |")
     rc = real_clip(a.out)
     if rc is None:
         print("\nreal clip: ../shared/data/highspeed_video/mit_vidmag/guitar.mp4 absent, skipped")
@@ -320,7 +346,8 @@ def main(argv=None):
         pts = [Point(nm, v[2], v[0], nm.startswith("tv-smear"), motion) for motion, res in rows
                for nm, v in res.items() if not nm.startswith("(a)") and not nm.startswith("(b)")]
         bars = [Point(f"{'tv-smear ' + p if p else 'ffmpeg'}: {name.split(' (')[0]}", v, ours=bool(p))
-                for name, lin, spl, tff, _ in sp for p, v in (("linear", lin), ("spline", spl), ("", tff))]
+                for name, lin, spl, tff, *_ in sp for p, v in (("linear", lin), ("spline", spl), ("", tff))
+                if "1 thread" not in name]
         out = plot_panels([scatter_panel(pts, "seconds per frame", "PSNR dB (higher is better)",
                                          f"accuracy, {w}x{h}", logy=False),
                            bars_panel(bars, "seconds per frame, 640x480 (goal 0.5)", "speed", goal=0.5)],

@@ -153,8 +153,10 @@ def test_foreground_mask_keeps_occluders_sharp():
     plate[:, 32:35] = 0.5
     out = smear(fr, np.arange(5.0), 1.0, background=plate, foreground=fg, refine="none")
     np.testing.assert_array_equal(out[:, :, 32:35], fr[:, :, 32:35])
-    free = smear(fr, np.arange(5.0), 1.0, background=plate, refine="none")
-    assert np.abs(free[2, :, 32:35] - 0.5).max() > 0.05  # without the mask the streak would cross it
+    # without the mask the streak would cross it (its outline rows: Eq. 5's full motion, which they keep along
+    # the square's top and bottom edges only with edge_motion="full")
+    free = smear(fr, np.arange(5.0), 1.0, background=plate, refine="none", edge_motion="full")
+    assert np.abs(free[2, :, 32:35] - 0.5).max() > 0.05
 
 
 def test_automatic_foreground_finds_an_occluder():

@@ -30,6 +30,7 @@ from tvtools.frames.errors import UserError
 from . import background as bg
 from .blobs import Blob, find_blobs, grow_labels
 from .correction import corrected, correction_flow, predict
+from .edges import MIN_TRAVEL, slide_off, straight_weights
 from .matching import residual, track_blobs
 from .paths import PATHS, tangents
 from .splat import Weight, compose, parse_weight, splat
@@ -43,6 +44,8 @@ FG_SCORE = 0.6
 SKIP_RESIDUAL = 0.25
 #: the static image S behind moving pixels (see Smearer._fill)
 FILLS = ("neighbours", "plate", "frame")
+#: motion along straight edges: removed before smearing (``across``: tvtools.smear.edges) or kept (``full``)
+EDGE_MOTION = ("across", "full")
 
 
 class InputError(UserError, ValueError):
@@ -102,6 +105,12 @@ class SmearParams:
         Forward-backward check: a blob's motion into a neighbour is kept only if, for at least this fraction
         of its pixels, the neighbour's motion back leads home (within 1.5 px + 20 % of the displacement);
         else it is unknown (see ``Smearer._consistency``). 0: no check.
+    edge_motion : {"across", "full"}
+        ``across``: the component of a pixel's motion along a straight edge through it (the structure tensor's
+        coherence times the edge's strength, where the pixel travels up to 1-2 px per half of the shutter) is removed
+        before smearing: such motion does not change what the camera sees and would only resample the edge; a
+        pixel that then travels less than 0.5 px in both halves is copied (:mod:`tvtools.smear.edges`).
+        ``full``: every moving pixel smeared along its whole motion (Eq. 5 as printed).
     threads : int or None
         Threads of the blob tracking (blobs in parallel) and Numba threads of the TV-L1 (default: the
         cores); with more than one, the two directions of a pair are tracked at once, each with half of
@@ -128,6 +137,7 @@ class SmearParams:
     engine: str = "numba"
     threads: int | None = None
     consistency: float = 0.5
+    edge_motion: str = "across"
 
     def check(self) -> None:
         if not (math.isfinite(self.shutter) and self.shutter >= 0):
@@ -158,6 +168,8 @@ class SmearParams:
             raise InputError(f"max_residual must be > 0, got {self.max_residual}")
         if not (math.isfinite(self.consistency) and 0 <= self.consistency <= 1):
             raise InputError(f"consistency must be a fraction in [0, 1], got {self.consistency}")
+        if self.edge_motion not in EDGE_MOTION:
+            raise InputError(f"edge_motion must be one of {', '.join(EDGE_MOTION)}, got {self.edge_motion!r}")
         if self.engine not in ("numba", "numpy"):
             raise InputError(f"engine must be numba or numpy, got {self.engine!r}")
         if isinstance(self.weight, str):
@@ -310,8 +322,10 @@ class Smearer:
         """Destinations (n_a, 2) of a's moving pixels in b; NaN where the blob has no match. Counts into ``st``
         (this tracking's own: both directions of a pair are tracked at once, see :meth:`push`); ``threads``:
         this tracking's share of the threads for its blobs (default: all). The TV-L1 correction solves its boxes
-        one after the other with all the threads: tv-aeiflow's Numba kernels hold Python's GIL, so kernels
-        called from two Python threads run in turn, each of them on all the cores."""
+        one after the other with all the threads (boxes in parallel threads, ``box_threads``, did not measurably
+        pay on the loaded 2-core box); tv-aeiflow's two-frame kernels release Python's GIL, so the two
+        directions' corrections, and one direction's correction and the other's Python work, run at once (one
+        solve at a time where Numba's threading layer cannot take that: :func:`tvtools.aeiflow.api.tvl1_flow`)."""
         dest = np.full((a.ys.size, 2), np.nan)
         if not a.blobs:
             return dest
@@ -518,6 +532,22 @@ class Smearer:
             dt_far_b = self._period(prv, pp) or tb if prv is not None else tb
         m0f, m1f = tangents(p0, p1, q1, p2, mode=self.p.path, dt=tf, dt_other=tb, dt_far=dt_far_f)
         m0b, m1b = tangents(p0, q1, p1, q2, mode=self.p.path, dt=tb, dt_other=tf, dt_far=dt_far_b)
+        if self.p.edge_motion == "across":
+            # along a straight edge the motion only resamples it: dropped (tvtools.smear.edges)
+            ff, fb = 0.5 * s / tf, 0.5 * s / tb  # the fraction of the way to each neighbour travelled in a half
+            lengths = [fr * np.max([np.hypot(*v.T) for v in vs], axis=0)
+                       for fr, vs in ((ff, (p1 - p0, m0f, m1f)), (fb, (q1 - p0, m0b, m1b)))]
+            tx, ty, (wf, wb) = straight_weights(f.gray, xs, ys, (ff * (p1 - p0), fb * (q1 - p0)), self.range, lengths)
+            p1, q1 = p0 + slide_off(p1 - p0, tx, ty, wf), p0 + slide_off(q1 - p0, tx, ty, wb)
+            m0f, m1f = slide_off(m0f, tx, ty, wf), slide_off(m1f, tx, ty, wf)
+            m0b, m1b = slide_off(m0b, tx, ty, wb), slide_off(m1b, tx, ty, wb)
+            # a pixel that hardly travels during the shutter is copied (its blur is below the splat's own)
+            keep = np.maximum(np.hypot(*(p1 - p0).T) * ff, np.hypot(*(q1 - p0).T) * fb) >= MIN_TRAVEL
+            if not keep.any():
+                self.stats.static_frames += 1
+                return self._cast(f.data, f.data, None), f.t
+            p0, p1, q1, m0f, m1f, m0b, m1b = (x[keep] for x in (p0, p1, q1, m0f, m1f, m0b, m1b))
+            ys, xs = ys[keep], xs[keep]
         H, W, C = f.data.shape
         acc = np.zeros((H, W, C), np.float64)
         occ = np.zeros((H, W), np.float64)

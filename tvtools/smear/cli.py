@@ -63,6 +63,7 @@ class Options:
     fill: str
     match: str
     max_residual: float
+    edge_motion: str
     linearize: str
     engine: str
     threads: int | None
@@ -250,10 +251,12 @@ def run_smear(o: Options) -> None:
                              min_area=o.min_area, grow=o.grow, min_score=o.min_score, search=o.search, ncc=o.ncc,
                              refine=o.refine,
                              max_correction=o.max_correction, weight=weight, foreground=foreground, fill=o.fill,
-                             match=o.match, max_residual=o.max_residual, engine=o.engine, threads=o.threads)
+                             match=o.match, max_residual=o.max_residual, engine=o.engine, threads=o.threads,
+                             edge_motion=o.edge_motion)
         out_h = h.with_history("tv-smear", {"shutter_s": s, "shutter": o.shutter, "path": o.path,
                                             "threshold": o.threshold, "weight": weight.spec(), "refine": o.refine,
                                             "fill": o.fill, "match": o.match, "max_residual": o.max_residual,
+                                            "edge_motion": o.edge_motion,
                                             "background": o.background,
                                             "foreground": o.foreground})
         pending = {}
@@ -349,6 +352,10 @@ def run_smear(o: Options) -> None:
 @click.option("--max-residual", type=float, default=0.02, show_default=True, metavar="FRACTION",
               help="Photometric check of each blob's motion: median |a(x) - b(x')| over its pixels at most this "
                    "fraction of the range and below no motion's, else static or unknown.")
+@click.option("--edge-motion", type=click.Choice(["across", "full"]), default="across", show_default=True,
+              help="Smear only the motion across straight edges where pixels travel up to 1-2 px per half shutter "
+                   "(along them it only resamples the edge; pixels travelling under 0.5 px are copied), or every "
+                   "pixel's full motion (Eq. 5 as printed).")
 @click.option("--fill", type=click.Choice(["neighbours", "plate", "frame"]), default="neighbours", show_default=True,
               help="What a moving pixel uncovers for the rest of the shutter: the background as the previous or "
                    "next frame shows it (else the frame), the plate, or the frame itself.")
@@ -361,8 +368,8 @@ def run_smear(o: Options) -> None:
                    "correction (default: the cores); the output does not depend on it.")
 @common_options
 def cli(input_, output, format_, input_format, shutter, path, background, median_frames, threshold, min_area, grow,
-        min_score, search, ncc, refine, max_correction, weight, foreground, match, max_residual, fill, linearize,
-        engine, threads, quiet, debug):
+        min_score, search, ncc, refine, max_correction, weight, foreground, match, max_residual, edge_motion, fill,
+        linearize, engine, threads, quiet, debug):
     """Image-based motion blur for stop-motion footage: track the moving
     blobs between frames and smear each moving pixel along its locus for a
     virtual shutter (Brostow and Essa). One output frame per input frame."""
@@ -392,7 +399,7 @@ def cli(input_, output, format_, input_format, shutter, path, background, median
                       path=path, background=background, median_frames=median_frames, threshold=threshold,
                       min_area=min_area, grow=grow, min_score=min_score, search=search, ncc=ncc, refine=refine,
                       max_correction=max_correction, weight=weight, foreground=foreground, fill=fill, match=match,
-                      max_residual=max_residual,
+                      max_residual=max_residual, edge_motion=edge_motion,
                       linearize=linearize, engine=engine, threads=threads, quiet=quiet))
 
 
