@@ -137,25 +137,27 @@ def _segment_lut(ring, slots, w, off, n, o, ac, lut, quantise, top):
 
 
 @njit(cache=True, nogil=True)
+def _tile_span(t, N, wc, th, tw):
+    """Tile ``t`` (row-major) of ``th`` rows x ``tw`` samples over frames of ``N`` samples in rows of ``wc``:
+    (r0, c0, segs, n), its first row and sample and its ``segs`` contiguous segments of ``n`` samples, the
+    r-th at ``(r0 + r) * wc + c0`` (a full-width band, ``tw >= wc``, is one segment)."""
+    H = N // wc
+    ntc = (wc + tw - 1) // tw
+    tr = t // ntc
+    r0 = tr * th
+    c0 = (t - tr * ntc) * tw
+    r1 = min(H, r0 + th)
+    if tw >= wc:
+        return r0, c0, 1, (r1 - r0) * wc
+    return r0, c0, r1 - r0, min(wc, c0 + tw) - c0
+
+
+@njit(cache=True, nogil=True)
 def _gather_tile(t, ring, slots, w, out, acc, wc, th, tw, dyn, prev, lut, quantise, top):
     """Tile ``t`` of :func:`gather` (its own scratch in ``acc``: tiles never overlap); returns the number of
     clipped samples. ``lut`` None: samples as they are (Numba compiles that variant without the LUT branch,
     which would not type for float samples); else integer samples decoded through it."""
-    N = out.shape[0]
-    H = N // wc
-    ntc = (wc + tw - 1) // tw
-    tr = t // ntc
-    tc = t - tr * ntc
-    r0 = tr * th
-    r1 = min(H, r0 + th)
-    c0 = tc * tw
-    c1 = min(wc, c0 + tw)
-    if tw >= wc:
-        segs = 1
-        seglen = (r1 - r0) * wc
-    else:
-        segs = r1 - r0
-        seglen = c1 - c0
+    r0, c0, segs, seglen = _tile_span(t, out.shape[0], wc, th, tw)
     first = r0 * wc + c0
     ac = acc[first:first + min(_CHUNK, seglen)]
     n = 0
@@ -230,20 +232,9 @@ def _row_maxdiff_int(a, b, n):
 def _detect_float(frame, ref, wc, th, tw, tol, last_change, seq):
     """:func:`detect_static` for float samples."""
     N = frame.shape[0]
-    H = N // wc
-    ntr = (H + th - 1) // th
-    ntc = (wc + tw - 1) // tw
-    for t in range(ntr * ntc):
-        tr = t // ntc
-        tc = t - tr * ntc
-        r0 = tr * th
-        r1 = min(H, r0 + th)
-        c0 = tc * tw
-        c1 = min(wc, c0 + tw)
-        if tw >= wc:  # a full-width band is one contiguous segment
-            segs, n = 1, (r1 - r0) * wc
-        else:
-            segs, n = r1 - r0, c1 - c0
+    ntiles = ((N // wc + th - 1) // th) * ((wc + tw - 1) // tw)
+    for t in range(ntiles):
+        r0, c0, segs, n = _tile_span(t, N, wc, th, tw)
         changed = False
         for r in range(segs):
             off = (r0 + r) * wc + c0
@@ -264,20 +255,9 @@ def _detect_float(frame, ref, wc, th, tw, tol, last_change, seq):
 def _detect_int(frame, ref, wc, th, tw, tol, last_change, seq):
     """:func:`detect_static` for integer samples."""
     N = frame.shape[0]
-    H = N // wc
-    ntr = (H + th - 1) // th
-    ntc = (wc + tw - 1) // tw
-    for t in range(ntr * ntc):
-        tr = t // ntc
-        tc = t - tr * ntc
-        r0 = tr * th
-        r1 = min(H, r0 + th)
-        c0 = tc * tw
-        c1 = min(wc, c0 + tw)
-        if tw >= wc:  # a full-width band is one contiguous segment
-            segs, n = 1, (r1 - r0) * wc
-        else:
-            segs, n = r1 - r0, c1 - c0
+    ntiles = ((N // wc + th - 1) // th) * ((wc + tw - 1) // tw)
+    for t in range(ntiles):
+        r0, c0, segs, n = _tile_span(t, N, wc, th, tw)
         changed = False
         for r in range(segs):
             off = (r0 + r) * wc + c0
