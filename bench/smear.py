@@ -24,10 +24,12 @@ motion, the defaults before session 6), PSNR against the scene's exposure over [
 PSNR (dB, peak 1) and SSIM (tvtools.smear.metrics, Gaussian window; equal to scikit-image's) of linear
 values, and the margin of the best tv-smear row over (c).
 
-Speed (640x480, colour): seconds per frame of tv-smear (API, after a warm-up frame) and of ffmpeg
+Speed (640x480, colour): seconds per frame of tv-smear (API, after a warm-up pass over the same frames:
+kernels loaded and FFT plans made in this process and in tv-smear's worker process) and of ffmpeg
 minterpolate+tmix on the same frames (8-bit y4m in, null out), on a busy scene (3 puppets, 16 px per
-frame) and a nearly static one (1 puppet, 1 px per frame) and a static one (no motion: copied). The
-plate (mode, once per sequence) is timed apart.
+frame) and a nearly static one (1 puppet, 1 px per frame) and a static one (no motion: copied); the busy
+scene also on one thread and with ``--parallel thread`` (the second direction in a thread, not the
+worker process). CPU: this process's and the worker's. The plate (mode, once per sequence) is timed apart.
 
 Real footage: the guitar clip of ../shared/data (every 20th frame, 24 frames, sRGB decoded to linear),
 a still of the result in the output folder.
@@ -214,15 +216,34 @@ def speed(out_dir, quick):
             # the threads gain, in the same run; ffmpeg's time is the row above's
             one = time_ours_ffmpeg(stills, estimate_plate, threads=1, paths=("linear",), ffmpeg=False)
             rows.append((name.replace("busy", "busy, 1 thread"), *one[:2], rows[-1][3], *one[3:]))
+            # the default threads with the second direction in a thread of this process (--parallel thread):
+            # what the worker process gains over threads sharing one GIL
+            thr = time_ours_ffmpeg(stills, estimate_plate, paths=("linear",), ffmpeg=False, parallel="thread")
+            rows.append((name.replace("busy", "busy, --parallel thread"), *thr[:2], rows[-2][3], *thr[3:]))
     static = np.repeat(stills[:1], n, axis=0)
     rows.append(("static (no motion)", *time_ours_ffmpeg(static, estimate_plate)))
     return rows
 
 
-def time_ours_ffmpeg(stills, estimate_plate, threads=None, paths=("linear", "spline"), ffmpeg=True):
-    """(linear s/frame, spline s/frame, ffmpeg s/frame, plate s/frame, linear CPU s/frame: the process's user +
-    system time, all threads) on these frames; NaN for a path not in ``paths`` (ffmpeg: not run)."""
-    from tvtools.smear import Smearer, SmearParams
+def worker_cpu() -> float:
+    """User + system CPU seconds of tv-smear's worker process so far (tvtools/smear/workers.py; Linux /proc;
+    0 without one)."""
+    from tvtools.smear import workers
+
+    w = workers._worker
+    try:
+        with open(f"/proc/{w.proc.pid}/stat") as f:
+            fields = f.read().rsplit(")", 1)[1].split()
+        return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+    except (AttributeError, OSError, ValueError, IndexError):
+        return 0.0
+
+
+def time_ours_ffmpeg(stills, estimate_plate, threads=None, paths=("linear", "spline"), ffmpeg=True,
+                     parallel="process"):
+    """(linear s/frame, spline s/frame, ffmpeg s/frame, plate s/frame, linear CPU s/frame: the user + system
+    time of this process, all threads, and of tv-smear's worker process) on these frames; NaN for a path not in ``paths`` (ffmpeg: not run)."""
+    from tvtools.smear import Smearer, SmearParams, workers
 
     n = stills.shape[0]
     res = {"linear": math.nan, "spline": math.nan}
@@ -230,22 +251,24 @@ def time_ours_ffmpeg(stills, estimate_plate, threads=None, paths=("linear", "spl
     t0 = time.perf_counter()
     plate = estimate_plate(stills, "mode", value_range=1.0)
     tplate = (time.perf_counter() - t0) / n
+    if parallel == "process":
+        workers.ready(120)  # the worker process started (a long clip pays that once)
     for path in paths:
-        prm = dict(shutter=SHUTTER, path=path, value_range=1.0, threads=threads)
+        prm = dict(shutter=SHUTTER, path=path, value_range=1.0, threads=threads, parallel=parallel)
         warm = Smearer(plate, SmearParams(**prm))
-        for i in range(min(3, n)):  # warm-up: every kernel of the tracking loaded (a long clip pays that once)
+        for i in range(n):  # warm-up: kernels loaded, FFT plans made in both processes (a long clip pays it once)
             warm.push(stills[i], i / FPS)
         warm.finish()
         sm = Smearer(plate, SmearParams(**prm))
         sm.push(stills[0], 0.0)
-        t0, c0 = time.perf_counter(), time.process_time()
+        t0, c0, w0 = time.perf_counter(), time.process_time(), worker_cpu()
         k = 0
         for i in range(1, n):
             k += len(sm.push(stills[i], i / FPS))
         k += len(sm.finish())
         res[path] = (time.perf_counter() - t0) / max(k, 1)
         if path == "linear":
-            cpu = (time.process_time() - c0) / max(k, 1)
+            cpu = (time.process_time() - c0 + worker_cpu() - w0) / max(k, 1)
     if not ffmpeg:
         return res["linear"], res["spline"], math.nan, tplate, cpu
     h, w = stills.shape[1:3]

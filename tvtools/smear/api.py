@@ -16,6 +16,7 @@ accumulation of both halves -> compositing with the static pixel.
 
 from __future__ import annotations
 
+import itertools
 import math
 import os
 import threading
@@ -29,23 +30,20 @@ from tvtools.frames.errors import UserError
 
 from . import background as bg
 from .blobs import Blob, find_blobs, grow_labels
-from .correction import corrected, correction_flow, predict
 from .edges import MIN_TRAVEL, slide_off, straight_weights
-from .matching import residual, track_blobs
+from .pairs import FG_SCORE, SKIP_RESIDUAL, TrackSetup, track_pair  # noqa: F401  (re-exported)
 from .paths import PATHS, tangents
 from .splat import Weight, compose, parse_weight, splat
 
 REFINE = ("none", "fast", "balanced", "accurate")
 
-#: automatic foreground: only blobs matched at least this well give evidence of occluders
-FG_SCORE = 0.6
-#: the masked search (``match="frame"``) is skipped for a blob whose Eq. 4 match explains the next frame
-#: within this fraction of ``max_residual`` (the texture could not explain it much better)
-SKIP_RESIDUAL = 0.25
 #: the static image S behind moving pixels (see Smearer._fill)
 FILLS = ("neighbours", "plate", "frame")
 #: motion along straight edges: removed before smearing (``across``: tvtools.smear.edges) or kept (``full``)
 EDGE_MOTION = ("across", "full")
+_STREAMS = itertools.count()
+#: where the second direction of a pair is tracked (SmearParams.parallel)
+PARALLEL = ("process", "thread")
 
 
 class InputError(UserError, ValueError):
@@ -114,7 +112,11 @@ class SmearParams:
     threads : int or None
         Threads of the blob tracking (blobs in parallel) and Numba threads of the TV-L1 (default: the
         cores); with more than one, the two directions of a pair are tracked at once, each with half of
-        them for its blobs (the TV-L1 with all of them). The result does not depend on it.
+        them. The result does not depend on it.
+    parallel : {"process", "thread"}
+        Where the second direction of a pair runs when ``threads`` > 1: in a worker process
+        (:mod:`tvtools.smear.workers`; a thread until it has started), or in a thread of this process (the
+        tracking's Python work then shares one GIL). The result does not depend on it.
     """
 
     shutter: float
@@ -138,6 +140,7 @@ class SmearParams:
     threads: int | None = None
     consistency: float = 0.5
     edge_motion: str = "across"
+    parallel: str = "process"
 
     def check(self) -> None:
         if not (math.isfinite(self.shutter) and self.shutter >= 0):
@@ -170,6 +173,8 @@ class SmearParams:
             raise InputError(f"consistency must be a fraction in [0, 1], got {self.consistency}")
         if self.edge_motion not in EDGE_MOTION:
             raise InputError(f"edge_motion must be one of {', '.join(EDGE_MOTION)}, got {self.edge_motion!r}")
+        if self.parallel not in PARALLEL:
+            raise InputError(f"parallel must be one of {', '.join(PARALLEL)}, got {self.parallel!r}")
         if self.engine not in ("numba", "numpy"):
             raise InputError(f"engine must be numba or numpy, got {self.engine!r}")
         if isinstance(self.weight, str):
@@ -301,6 +306,8 @@ class Smearer:
                                  f"{self.shape[1]}x{self.shape[0]}")
         self.lag = 2 if params.path == "spline" else 1
         self._lock = threading.Lock()
+        self._setup = TrackSetup(params, self.range, self.plate_gray, self.auto_fg)
+        self._stream = next(_STREAMS)  # names this stream's frames and setup for the worker process
         self._last_t = None
 
     def _threads(self) -> int:
@@ -319,116 +326,17 @@ class Smearer:
         return _Frame(index, t, data, g, mask, labels0, labels, blobs, ys, xs)
 
     def _track(self, a: _Frame, b: _Frame, st: Stats, threads: int | None = None) -> np.ndarray:
-        """Destinations (n_a, 2) of a's moving pixels in b; NaN where the blob has no match. Counts into ``st``
-        (this tracking's own: both directions of a pair are tracked at once, see :meth:`push`); ``threads``:
-        this tracking's share of the threads for its blobs (default: all). The TV-L1 correction solves its boxes
-        one after the other with all the threads (boxes in parallel threads, ``box_threads``, did not measurably
-        pay on the loaded 2-core box); tv-aeiflow's two-frame kernels release Python's GIL, so the two
-        directions' corrections, and one direction's correction and the other's Python work, run at once (one
-        solve at a time where Numba's threading layer cannot take that: :func:`tvtools.aeiflow.api.tvl1_flow`)."""
-        dest = np.full((a.ys.size, 2), np.nan)
-        if not a.blobs:
-            return dest
-        t0 = time.perf_counter()
-        kw = dict(plain=self.p.ncc == "plain", min_score=self.p.min_score, radius=self.p.search,
-                  threads=threads or self._threads())
-        silhouette = track_blobs(a.gray, a.labels0, a.blobs, b.moving_image, b.blobs, **kw)
-        rigids = silhouette
-        lab = a.labels[a.ys, a.xs]
-        if self.p.match == "frame":
-            # both matches, Eq. 4 on the moving image (the silhouette counts: flat blobs) and the masked NCC
-            # on the frame (only the blob's texture counts: fragments, occlusion); per blob the one whose
-            # motion explains frame b best (median |a(x) - b(x')| over the blob's thresholded pixels)
-            # the masked search is skipped for a blob whose Eq. 4 match already explains frame b within
-            # SKIP_RESIDUAL of the tolerance
-            core = a.labels0[a.ys, a.xs] > 0
-            tol = self.p.max_residual * self.range
-            res_s, need = [], []
-            for k, (blob, rs) in enumerate(zip(a.blobs, silhouette, strict=True)):
-                chk = (lab == blob.label) & core
-                xs, ys = a.xs[chk], a.ys[chk]
-                rr = math.nan if rs is None else residual(a.gray, ys, xs, b.gray, np.stack(rs.apply(xs, ys), -1))
-                res_s.append(rr)
-                if not (rs is not None and rr <= SKIP_RESIDUAL * tol):
-                    need.append(k)
-            masked = [None] * len(a.blobs)
-            if need:
-                sub = track_blobs(a.gray, a.labels0, [a.blobs[k] for k in need], b.moving_image, b.blobs,
-                                  gray_b=b.gray, **kw)
-                for k, r in zip(need, sub, strict=True):
-                    masked[k] = r
-            st.masked_searches += len(need)
-            rigids = []
-            for blob, rs, rm, r0 in zip(a.blobs, silhouette, masked, res_s, strict=True):
-                if rs is None or rm is None:
-                    rigids.append(rs if rm is None else rm)
-                    continue
-                chk = (lab == blob.label) & core
-                xs, ys = a.xs[chk], a.ys[chk]
-                r1 = residual(a.gray, ys, xs, b.gray, np.stack(rm.apply(xs, ys), -1))
-                rigids.append(rm if r1 < r0 or not math.isfinite(r0) else rs)
-        st.blobs += len(a.blobs)
-        st.matched += sum(r is not None for r in rigids)
-        st.scores += [r.score for r in rigids if r is not None]
-        for blob, r in zip(a.blobs, rigids, strict=True):
-            if r is None:
-                continue
-            sel = lab == blob.label
-            dx, dy = r.apply(a.xs[sel], a.ys[sel])
-            dest[sel, 0], dest[sel, 1] = dx, dy
-        t1 = time.perf_counter()
-        st.seconds["track"] += t1 - t0
-        rigid_dest = dest
-        if any(r is not None for r in rigids) and (self.p.refine != "none" or self.auto_fg):
-            pred, covered = predict(a.gray, self.plate_gray, a.labels, a.blobs, rigids)
-            if self.p.refine != "none":
-                flow = correction_flow(pred, b.gray, (covered > 0) | (b.labels > 0), preset=self.p.refine,
-                                       max_motion=max(self.p.max_correction, 1.0),
-                                       threads=self._threads(), box_threads=False)
-                ok = np.isfinite(dest[:, 0])
-                rigid_dest = dest.copy()
-                cx, cy = corrected(dest[ok, 0], dest[ok, 1], flow, limit=self.p.max_correction)
-                dest[ok, 0], dest[ok, 1] = cx, cy
-            if self.auto_fg:
-                # occluder evidence from the confident Eq. 4 matches (silhouette and texture)
-                sure = [r if r is not None and r.score >= FG_SCORE else None for r in silhouette]
-                if any(r is not None for r in sure):
-                    pred_s, cov_s = predict(a.gray, self.plate_gray, a.labels, a.blobs, sure)
-                    with self._lock:  # the votes add up: the same mask whichever direction comes first
-                        self._foreground_evidence(pred_s, cov_s, b)
-            st.seconds["correct"] += time.perf_counter() - t1
-        return self._verify(a, b, dest, rigid_dest, rigids, st)
-
-    def _verify(self, a: _Frame, b: _Frame, dest, rigid_dest, rigids, st: Stats) -> np.ndarray:
-        """The photometric check of each blob's motion (``max_residual``), on the blob's own (thresholded)
-        pixels: the flow-corrected motion, else the rigid one, must explain frame b within the tolerance
-        and better than no motion; a blob that no motion explains best is static (destination = itself);
-        otherwise the motion is unknown (NaN)."""
-        tol = self.p.max_residual * self.range
-        lab = a.labels[a.ys, a.xs]
-        core = a.labels0[a.ys, a.xs] > 0
-        p0 = np.stack([a.xs, a.ys], -1).astype(np.float64)
-        for blob, r in zip(a.blobs, rigids, strict=True):
-            sel = lab == blob.label
-            chk = sel & core
-            ys, xs = a.ys[chk], a.xs[chk]
-            r0 = residual(a.gray, ys, xs, b.gray, p0[chk])
-            best, rb = None, math.inf
-            if r is not None:
-                for cand in ((dest, rigid_dest) if rigid_dest is not dest else (dest,)):
-                    rr = residual(a.gray, ys, xs, b.gray, cand[chk])
-                    if rr < rb:
-                        best, rb = cand, rr
-            if best is not None and rb <= tol and not (r0 <= rb):
-                dest[sel] = best[sel]
-                st.verified += 1
-            elif math.isfinite(r0) and r0 <= tol:
-                dest[sel] = p0[sel]          # nothing moved: static
-                st.static_blobs += 1
-            else:
-                dest[sel] = np.nan           # no motion explains it: unknown
-                st.rejected += int(r is not None)
+        """Destinations (n_a, 2) of a's moving pixels in b; NaN where the blob has no match
+        (:func:`tvtools.smear.pairs.track_pair`, with ``threads`` of its own, default all); counts into ``st``;
+        the occluder evidence added to the stream's."""
+        dest, evidence = track_pair(self._setup, a, b, st, threads or self._threads())
+        self._add_evidence(evidence, b)
         return dest
+
+    def _add_evidence(self, evidence, b: _Frame) -> None:
+        if evidence is not None:
+            with self._lock:  # the votes add up: the same mask whichever direction comes first
+                self._foreground_evidence(*evidence, b)
 
     def _consistency(self, a: _Frame, b: _Frame) -> None:
         """Forward-backward check of both trackings between neighbours a and b: a blob's motion (a into b,
@@ -630,22 +538,42 @@ class Smearer:
             raise InputError(f"frame {self.count}: times must be finite and increasing (got {t} after "
                              f"{self._last_t})")
         self._last_t = t
+        if self._setup.range != self.range:
+            self._setup = TrackSetup(self.p, self.range, self.plate_gray, self.auto_fg)
+            self._stream = next(_STREAMS)
         cur = self._segment(data, self.count, t)
         self.count += 1
         if self.window:
             prev = self.window[-1]
             # both directions of the pair at once (independent: each reads the two frames and writes its own
-            # destinations and counts), so that both cores are busy through the serial parts of each
+            # destinations and counts), each with half of the threads: the backward one in the worker process
+            # (``parallel="process"``, once it has started), else in a thread
             st_f, st_b = Stats(), Stats()
             n = self._threads()
             if n > 1 and prev.blobs and cur.blobs:
-                from concurrent.futures import ThreadPoolExecutor
+                from . import workers
 
-                # each direction's blobs with half of the threads (on 2 cores: one after the other)
-                with ThreadPoolExecutor(1) as pool:
-                    fut = pool.submit(self._track, cur, prev, st_b, n // 2)
-                    prev.fwd = self._track(prev, cur, st_f, n - n // 2)
-                    cur.bwd = fut.result()
+                fut = workers.submit(self._setup, cur, prev, n // 2, self._stream) if self.p.parallel == "process" else None
+                if fut is not None:
+                    try:
+                        prev.fwd = self._track(prev, cur, st_f, n - n // 2)
+                    except BaseException:
+                        fut.discard()
+                        raise
+                    try:
+                        cur.bwd, evidence, st = fut.result()
+                    except EOFError:  # the worker died: this direction here
+                        cur.bwd, evidence, st = *track_pair(self._setup, cur, prev, st_b, n), None
+                    if st is not None:
+                        st_b.add(st)
+                    self._add_evidence(evidence, prev)
+                else:
+                    from concurrent.futures import ThreadPoolExecutor
+
+                    with ThreadPoolExecutor(1) as pool:
+                        fut = pool.submit(self._track, cur, prev, st_b, n // 2)
+                        prev.fwd = self._track(prev, cur, st_f, n - n // 2)
+                        cur.bwd = fut.result()
             else:
                 prev.fwd = self._track(prev, cur, st_f)
                 cur.bwd = self._track(cur, prev, st_b)

@@ -68,6 +68,7 @@ class Options:
     engine: str
     threads: int | None
     quiet: bool
+    parallel: str = "process"
 
 
 _SHUTTER = re.compile(r"^\s*([0-9]*\.?[0-9]+(?:e[-+]?[0-9]+)?)\s*(ms|us|µs|ns|s|deg|°)?\s*$", re.I)
@@ -252,7 +253,7 @@ def run_smear(o: Options) -> None:
                              refine=o.refine,
                              max_correction=o.max_correction, weight=weight, foreground=foreground, fill=o.fill,
                              match=o.match, max_residual=o.max_residual, engine=o.engine, threads=o.threads,
-                             edge_motion=o.edge_motion)
+                             edge_motion=o.edge_motion, parallel=o.parallel)
         out_h = h.with_history("tv-smear", {"shutter_s": s, "shutter": o.shutter, "path": o.path,
                                             "threshold": o.threshold, "weight": weight.spec(), "refine": o.refine,
                                             "fill": o.fill, "match": o.match, "max_residual": o.max_residual,
@@ -366,10 +367,14 @@ def run_smear(o: Options) -> None:
 @click.option("--threads", type=int, default=None,
               help="Threads of the tracking (blobs, and both directions of a pair at once) and of the flow "
                    "correction (default: the cores); the output does not depend on it.")
+@click.option("--parallel", type=click.Choice(["process", "thread"]), default="process", show_default=True,
+              help="With more than one thread, track the second direction of each pair in a worker process (its "
+                   "own Python interpreter: 1.3-1.4x faster on 2 cores) or in a thread; the output does not "
+                   "depend on it.")
 @common_options
 def cli(input_, output, format_, input_format, shutter, path, background, median_frames, threshold, min_area, grow,
         min_score, search, ncc, refine, max_correction, weight, foreground, match, max_residual, edge_motion, fill,
-        linearize, engine, threads, quiet, debug):
+        linearize, engine, threads, parallel, quiet, debug):
     """Image-based motion blur for stop-motion footage: track the moving
     blobs between frames and smear each moving pixel along its locus for a
     virtual shutter (Brostow and Essa). One output frame per input frame."""
@@ -400,7 +405,8 @@ def cli(input_, output, format_, input_format, shutter, path, background, median
                       min_area=min_area, grow=grow, min_score=min_score, search=search, ncc=ncc, refine=refine,
                       max_correction=max_correction, weight=weight, foreground=foreground, fill=fill, match=match,
                       max_residual=max_residual, edge_motion=edge_motion,
-                      linearize=linearize, engine=engine, threads=threads, quiet=quiet))
+                      linearize=linearize, engine=engine, threads=threads, quiet=quiet,
+                      parallel=parallel))
 
 
 main = entry_point(cli, "tv-smear")
