@@ -1,8 +1,11 @@
 """The Fourier camera against its peers: runtime and error in one run.
 
 1. The paper's configuration (000, Sec. 5): 240x256 at 500 Hz, W = 32,
-   bands 0-8, one output every 10 frames (50 Hz). Ours (the sliding DFT, in
-   memory and streaming through the ring buffer) beside numpy ``rfft`` of
+   bands 0-8, one output every 10 frames (50 Hz). Ours (the sliding DFT:
+   streaming through the ring buffer, frames copied in as the API's ``push``
+   does; in memory with ``iter_stft``, the clip itself as the ring and 8
+   outputs at a time in one reused buffer; ``stft``, one array of every
+   output) beside numpy ``rfft`` of
    each window (the obvious peer) and scipy.fft with 2 workers. Error: the
    largest deviation from an exact long-double DFT over 64 pixels and every
    window, relative to the largest coefficient. Goal: >= 20,000 input
@@ -27,7 +30,7 @@ Every timing table also gives each row's speed in units of a fixed in-memory
 reference loop (float32 multiply-add over 64 MiB, ten passes) timed in the
 same run, so that figures from runs on a loaded machine can be compared.
 
-    python bench/fourier.py [--frames 1000] [--big-frames 120] [--repeat 3] [--no-stability] [--plot FILE.png]
+    python bench/fourier.py [--frames 1000] [--big-frames 300] [--repeat 3] [--no-stability] [--plot FILE.png]
 """
 
 from __future__ import annotations
@@ -44,7 +47,7 @@ sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."
 
 import _plot  # noqa: E402  (bench/_plot.py: this script's folder is on sys.path)
 
-from tvtools.fourier import SlidingDFT, edit, stft  # noqa: E402
+from tvtools.fourier import SlidingDFT, edit, iter_stft, stft  # noqa: E402
 
 FS, W, HOP, BANDS = 500.0, 32, 10, list(range(9))
 
@@ -150,6 +153,17 @@ def ours_streaming(frames, power=False, tau=-1.0, pix=None, precision="single", 
     return sd, kept
 
 
+def ours_iter(frames, power=False, pix=None, precision="single", per_step=8):
+    """The in-memory iteration (``iter_stft``): the clip itself as the ring, ``per_step`` outputs at a time
+    into one reused buffer; the outputs at samples ``pix`` kept for the error check."""
+    kept = []
+    for _, c in iter_stft(frames, W, HOP, BANDS, static_threshold=-1.0, power=power, precision=precision,
+                          per_step=per_step):
+        if pix is not None:
+            kept.append(c.reshape(c.shape[0], c.shape[1], -1)[:, :, pix])
+    return kept
+
+
 def numpy_rfft(frames, ends, workers=None):
     """numpy's (or scipy's, with workers) rfft of each window in float64, into reused buffers."""
     win = np.empty((W,) + frames.shape[1:])
@@ -185,6 +199,8 @@ def section_transform(T, H, Wd, dtype, repeat, peers_windows, label, t_ref):
     ends = list(range(W - 1, T, HOP))
     rng = np.random.default_rng(1)
     pix = rng.choice(H * Wd, 64, replace=False)
+    ours_iter(frames[: 2 * W])
+    ours_iter(frames[: 2 * W], power=True)
     for precision in ("single", "double"):  # compile / load the kernels outside the timing
         ours_streaming(frames[: 2 * W], precision=precision)
         ours_streaming(frames[: 2 * W], power=True, precision=precision)
@@ -200,6 +216,12 @@ def section_transform(T, H, Wd, dtype, repeat, peers_windows, label, t_ref):
         rows.append((f"ours, streaming, {precision}: band power only (power, maxfreq)", T / t, T / cpu, e))
         t, cpu, _ = best_cpu(lambda p=precision: ours_streaming(frames, precision=p, outputs=False), repeat)
         rows.append((f"ours, streaming, {precision}: state update only (no outputs)", T / t, T / cpu, float("nan")))
+    for power in (False, True):
+        t, cpu, kept = best_cpu(lambda pw=power: ours_iter(frames, power=pw, pix=pix), repeat)
+        ref = np.abs(exact) ** 2 if power else exact
+        e = float(np.abs(np.concatenate(kept) - ref).max() / np.abs(ref).max())
+        rows.append((f"ours, in memory (iter_stft: the clip as the ring, 8 outputs at a time): "
+                     f"{'band power' if power else 'coefficients'}", T / t, T / cpu, e))
     if T * H * Wd * 8 * 9 / HOP <= 1.2e9:
         t, cpu, spec = best_cpu(lambda: ours_memory(frames), max(1, repeat - 1))
         rows.append(("ours, in memory (stft, single: one fresh array of every output)", T / t, T / cpu,
@@ -373,7 +395,7 @@ def plot(path, tables, goals):
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--frames", type=int, default=1000, help="frames of the 240x256 clip")
-    ap.add_argument("--big-frames", type=int, default=120, help="frames of the 1000x1024 clip")
+    ap.add_argument("--big-frames", type=int, default=300, help="frames of the 1000x1024 clip")
     ap.add_argument("--repeat", type=int, default=3, help="runs of each timing (the best is kept)")
     ap.add_argument("--no-stability", action="store_true", help="skip the 10^6-frame stability table")
     ap.add_argument("--quick", action="store_true", help="small sizes (a smoke test)")

@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from tvtools.fourier import RESYNC_BY_PRECISION, SlidingDFT
+from tvtools.fourier import RESYNC_BY_PRECISION, RESYNC_SINGLE_SHORT_INT, SlidingDFT, default_resync
 from tvtools.fourier import reference as ref
 
 W = 32
@@ -28,14 +28,20 @@ def exact_window(frames: np.ndarray) -> np.ndarray:
     return re.astype(np.float64) + 1j * im.astype(np.float64)
 
 
-def run_stream(n_frames: int, checkpoints, npix=16, seed=0, block=4096, precision="double"):
-    """Stream ``n_frames`` of uniform [0, 1) float32 noise through the sliding
-    DFT (all 17 bins, no skipping) and return, at each checkpoint frame, the
-    relative error (max over bins and pixels, over the largest exact
-    coefficient) of the sliding state and of the complex64 output."""
+def run_stream(n_frames: int, checkpoints, npix=16, seed=0, block=4096, precision="double", dtype=np.float32):
+    """Stream ``n_frames`` of uniform noise through the sliding DFT (all 17 bins, no skipping) and return, at
+    each checkpoint frame, the relative error (max over bins and pixels, over the largest exact coefficient) of
+    the sliding state and of the complex64 output. ``dtype``: float32 noise in [0, 1), or uint16 noise over
+    the whole range (the default re-anchoring period of each, :func:`default_resync`)."""
     rng = np.random.default_rng(seed)
-    sd = SlidingDFT((1, npix), np.float32, window=W, bands=f"0-{W // 2}", static_threshold=-1, chunk=block,
+    sd = SlidingDFT((1, npix), dtype, window=W, bands=f"0-{W // 2}", static_threshold=-1, chunk=block,
                     precision=precision)
+
+    def noise(n):
+        if np.dtype(dtype).kind == "f":
+            return rng.random((n, 1, npix), dtype=np.float32)
+        return rng.integers(0, 65536, (n, 1, npix)).astype(dtype)
+
     cps = sorted(checkpoints)
     errs64, errs32 = [], []
     t = 0
@@ -43,7 +49,7 @@ def run_stream(n_frames: int, checkpoints, npix=16, seed=0, block=4096, precisio
         n = min(block, n_frames - t)
         if cps and cps[0] < t + n:
             n = cps[0] - t + 1
-        sd.push(rng.random((n, 1, npix), dtype=np.float32))
+        sd.push(noise(n))
         t += n
         want_out = [t - 1] if cps and cps[0] == t - 1 else []
         out = sd.process(want_out)
@@ -69,14 +75,14 @@ def stated_bound(precision: str, n_since_anchor: int, groups: int) -> float:
     return (groups * W + 5 * 2 * n_since_anchor + (W // 8 * W + 5 * W) + W + 3 * W) * U32
 
 
-def check_stream(n_frames: int, precision: str):
-    R = RESYNC_BY_PRECISION[precision]
+def check_stream(n_frames: int, precision: str, dtype=np.float32):
+    R = default_resync(precision, dtype)
     # windows after 10^4 frames and the final windows, each at 4 phases of the re-anchoring cycle (4163 = 67 mod 256)
     early = [10_000 + j * 4163 for j in range(4)]
     late = [n_frames - 1 - j * 4163 for j in range(4)][::-1]
     cycle_ends = [k * R - 1 for k in range(1, n_frames // R + 1)][-3:]
     cps = sorted(set(early + cycle_ends + late))
-    e_state, e32 = run_stream(n_frames, cps, precision=precision)
+    e_state, e32 = run_stream(n_frames, cps, precision=precision, dtype=dtype)
     e_state = dict(zip(cps, e_state, strict=True))
     e32 = dict(zip(cps, e32, strict=True))
     # float32 output precision: <= 1e-6 everywhere
@@ -99,6 +105,18 @@ def test_million_frames_final_window_matches_an_exact_dft(precision):
         assert max(e_state.values()) < 1e-13  # measured ~2e-15; the bound above is ~3e-11
     else:
         assert max(e_state.values()) < 1e-6  # measured ~3e-7 (float noise: its differences round); bound ~2e-5
+
+
+def test_million_frames_of_16_bit_samples_with_the_longer_float32_period():
+    """uint16 samples (exact float32 differences): the float32 state is re-anchored every 1024 frames, not 256;
+    the final windows of 10^6 frames still within float32 output precision, the stated bound at R = 1024 and no
+    growth (the same checks as float input at 256)."""
+    assert default_resync("single", np.uint16) == RESYNC_SINGLE_SHORT_INT == 1024
+    assert default_resync("single", np.uint8) == 1024 and default_resync("single", np.int16) == 1024
+    assert default_resync("single", np.float32) == default_resync("single", np.uint32) == RESYNC_BY_PRECISION["single"]
+    assert default_resync("double", np.uint16) == RESYNC_BY_PRECISION["double"]
+    e_state, e32 = check_stream(1_000_000, "single", np.uint16)
+    assert max(e_state.values()) < 1e-6
 
 
 @pytest.mark.stress

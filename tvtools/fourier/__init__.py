@@ -60,6 +60,19 @@ PRECISIONS = ("single", "double")
 RESYNC_BY_PRECISION = {"single": 256, "double": 1 << 16}
 #: The float64 state's period (kept under its old name).
 RESYNC = RESYNC_BY_PRECISION["double"]
+#: The float32 state's period for integer samples of at most 16 bits, whose frame differences are exact in
+#: float32 and whose measured error at 1024 frames (1-3e-7 of the largest coefficient) is that of float samples
+#: at 256 (docs/FOURIER.md, "Stability"): re-anchoring costs W/R of the sliding work, 3 % instead of 12.5 %.
+RESYNC_SINGLE_SHORT_INT = 1024
+
+
+def default_resync(precision: str, dtype) -> int:
+    """Frames between exact re-anchorings of the sliding state by default: :data:`RESYNC_BY_PRECISION`, or
+    :data:`RESYNC_SINGLE_SHORT_INT` for a float32 state over integer samples of at most 16 bits."""
+    dt = np.dtype(dtype)
+    if precision == "single" and dt.kind in "ui" and dt.itemsize <= 2:
+        return RESYNC_SINGLE_SHORT_INT
+    return RESYNC_BY_PRECISION[precision]
 #: Default tile (rows x samples per row): the unit of static detection and of
 #: the kernel's work; whole 256-sample row runs keep its memory traffic contiguous. 4096 samples: fewer
 #: per-tile overheads than 1024 (+5-45 %, measured, docs/FOURIER.md), the state (9 bands: 280 KiB in
@@ -81,6 +94,7 @@ __all__ = [
     "PRECISIONS",
     "RESYNC",
     "RESYNC_BY_PRECISION",
+    "RESYNC_SINGLE_SHORT_INT",
     "TAPERS",
     "TILE",
     "WHOLE_ROW_TILE",
@@ -93,11 +107,13 @@ __all__ = [
     "band_plan",
     "band_power",
     "colour_code",
+    "default_resync",
     "default_tile",
     "dominant_band",
     "edit",
     "exact_dft",
     "input_rate_padding",
+    "iter_stft",
     "legend_strip",
     "mosaic",
     "noise_threshold",
@@ -355,12 +371,13 @@ class SlidingDFT:
         fewer than 16 tile heights). Tiles of whole rows are slid in place.
     precision : ``"single"`` or ``"double"``
         The sliding arithmetic and state: float32 (default; twice the SIMD
-        width, re-anchored every 256 frames) or float64 (re-anchored every
-        65,536). Error bounds in ``docs/FOURIER.md``.
+        width, re-anchored every 256 frames, every 1024 for integer samples
+        of at most 16 bits) or float64 (re-anchored every 65,536). Error
+        bounds in ``docs/FOURIER.md``.
     resync : int, optional
         Frames between exact re-anchorings of the state (bounds the error
-        independently of the stream's length; default per precision,
-        :data:`RESYNC_BY_PRECISION`).
+        independently of the stream's length; default per precision and
+        sample type, :func:`default_resync`).
     chunk : int, optional
         Frames per kernel call at most (default: as many as fit 8 MiB, 16
         to 256, and at least ``window``), and the ring's capacity.
@@ -396,7 +413,7 @@ class SlidingDFT:
             raise UserError(f"precision must be single or double, got {precision!r}")
         self.precision = precision
         self.state_dtype = np.dtype(np.float32 if precision == "single" else np.float64)
-        self.resync = max(1, int(resync if resync is not None else RESYNC_BY_PRECISION[precision]))
+        self.resync = max(1, int(resync if resync is not None else default_resync(precision, self.dtype)))
         self.npix = self.shape[0] * self.row_len
         self.check_finite = self.dtype.kind == "f" if check_finite is None else bool(check_finite)
         nb = len(self.plan.bins)
@@ -487,7 +504,7 @@ class SlidingDFT:
         if out is None:
             out = np.empty((len(ends), K, self.npix), dtype)
         else:
-            if out.dtype != dtype or out.shape[0] < len(ends) or out[0].size != K * self.npix:
+            if out.dtype != dtype or out.shape[0] < len(ends) or math.prod(out.shape[1:]) != K * self.npix:
                 raise ValueError(f"out must be {dtype.__name__} of shape (>= {len(ends)}, {K}) + {self.shape}")
             out = out[: len(ends)].reshape(len(ends), K, self.npix)
         if n == 0 or K == 0:
@@ -593,6 +610,36 @@ def stft(frames: np.ndarray, window: int = 32, hop: float = 1, bands=None, taper
         lo, hi = np.searchsorted(ends, a), np.searchsorted(ends, b)
         sd.process(ends[lo:hi], power=power, out=coeffs[lo:hi])
     return Spectrum(coeffs, sd.bands, ends - window + 1, ends, window, taper, dict(sd.stats))
+
+
+def iter_stft(frames: np.ndarray, window: int = 32, hop: float = 1, bands=None, taper: str = "rect", *,
+              per_step: int = 8, offset: float = 0.0, static_threshold: float = 0.0, tile=None,
+              resync: int | None = None, check_finite: bool | None = None, ends: Sequence[int] | None = None,
+              power: bool = False, precision: str = "single"):
+    """The sliding DFT of a clip held in memory, a few outputs at a time: yields ``(ends, coefficients)`` for
+    each step of up to ``per_step`` consecutive outputs, ``coefficients`` (n, K, *frame shape) complex64
+    (float32 |X|^2 with ``power``) a view of one buffer that the next step overwrites (copy what you keep).
+
+    The same values as :func:`stft` (the same kernel and state; tests compare them), without its two costs
+    at scale: ``frames`` is the ring itself (no copy of the clip, as :func:`stft`; :meth:`SlidingDFT.push`
+    copies every frame), and the outputs go to a buffer of ``per_step`` outputs that stays in the cache while
+    the caller consumes it, instead of one array of every output (whose first touch costs more than the
+    transform on some machines). See :class:`SlidingDFT` for the other parameters."""
+    frames = np.ascontiguousarray(frames)
+    T = frames.shape[0]
+    sd = SlidingDFT(frames.shape[1:], frames.dtype, window=window, bands=bands, taper=taper, offset=offset,
+                    static_threshold=static_threshold, tile=tile, resync=resync, check_finite=check_finite,
+                    precision=precision, _ring=frames.reshape(T, -1))
+    ends = np.asarray(output_ends(T, window, hop) if ends is None else ends, np.int64)
+    if len(ends) and (ends[0] < 0 or ends[-1] >= T or np.any(np.diff(ends) <= 0)):
+        raise ValueError(f"output ends must ascend within the clip's frames 0..{T - 1}")
+    per_step = max(1, int(per_step))
+    buf = np.empty((min(per_step, max(len(ends), 1)), len(sd.bands)) + frames.shape[1:],
+                   np.float32 if power else np.complex64)
+    for lo in range(0, len(ends), per_step):
+        e = ends[lo : lo + per_step]
+        sd.count = int(e[-1]) + 1  # slide up to the step's last output (frames after the last one: not needed)
+        yield e, sd.process(e, power=power, out=buf)
 
 
 def exact_dft(frames: np.ndarray, ends: Sequence[int], window: int, bands: Sequence[int], taper: str = "rect",

@@ -449,7 +449,8 @@ def run_fourier(o: Options) -> None:
               help="Skip tiles whose samples vary at most this fraction of the white level (0: only unchanging "
                    "tiles, exact; auto: 8x the noise of the first frames).")
 @click.option("--precision", type=click.Choice(["single", "double"]), default="single", show_default=True,
-              help="The sliding state: float32 re-anchored every 256 frames (fast), or float64 every 65,536.")
+              help="The sliding state: float32 re-anchored every 256 frames (1024 for 8- and 16-bit samples; fast), "
+                   "or float64 every 65,536.")
 @click.option("--nonfinite", type=click.Choice(["error", "keep", "zero"]), default="error", show_default=True,
               help="NaN/Inf in float input: refuse, keep (NaN in the windows holding them), or zero.")
 @click.option("--mosaic", is_flag=True, help="power: the paper's 3x3 tiled display of the first nine bands.")
