@@ -176,3 +176,19 @@ def test_an_unguarded_script_runs_once_and_stdout_stays_clean(tmp_path):
                        cwd=tmp_path)
     assert r.returncode == 0, r.stderr
     assert r.stdout.splitlines() == ["ran", "done (5, 32, 48)"]
+
+
+def test_without_a_worker_process_the_threads_do_it(scene, monkeypatch):
+    """Where no worker can be started (no subprocess, or it dies on start), every pair is tracked in this
+    process: the same output."""
+    stills, plate = scene
+    one, _ = run(stills, plate, threads=1)
+
+    def no_subprocess():
+        raise OSError("no processes here")
+
+    monkeypatch.setattr(workers, "_worker", None)
+    monkeypatch.setattr(workers, "_Worker", no_subprocess)
+    out, _ = run(stills, plate, threads=2)
+    assert workers._worker is False and not workers.ready(0)
+    np.testing.assert_array_equal(out, one)

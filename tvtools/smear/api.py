@@ -41,6 +41,7 @@ REFINE = ("none", "fast", "balanced", "accurate")
 FILLS = ("neighbours", "plate", "frame")
 #: motion along straight edges: removed before smearing (``across``: tvtools.smear.edges) or kept (``full``)
 EDGE_MOTION = ("across", "full")
+#: names each stream (a Smearer) for the worker process, which keeps its last frames
 _STREAMS = itertools.count()
 #: where the second direction of a pair is tracked (SmearParams.parallel)
 PARALLEL = ("process", "thread")

@@ -3,7 +3,7 @@
 Why a process: the tracking of a pair's two directions (a into b, b into a) is independent, but about
 half of its CPU time is Python and small-array numpy work that holds the GIL between the parts that
 release it (FFTs, Numba kernels), so two threads used 1.4-1.7x the CPU of one for at most 1.1x less wall
-time on 2 cores (docs/SMEAR.md, "Speed"). A second interpreter has its own GIL.
+time on 2 cores (docs/SMEAR.md, "Parallel work"). A second interpreter has its own GIL.
 
 Why not :mod:`multiprocessing`: its ``spawn`` and ``forkserver`` children import the parent's ``__main__``
 script again (a user's script that calls :func:`tvtools.smear.smear` without an ``if __name__ ==
@@ -112,7 +112,7 @@ def _worker_now():
             try:
                 _worker = _Worker()
                 atexit.register(_worker.close)
-            except OSError:
+            except (OSError, ValueError, TypeError):  # no subprocess here (pass_fds is POSIX): threads then
                 _worker = False
         return _worker or None
 
@@ -131,6 +131,9 @@ class Pending:
         except (EOFError, OSError, pickle.UnpicklingError) as e:
             self.w.alive = False
             raise EOFError("the tracking worker process ended") from e
+        except BaseException:
+            self.w.alive = False  # interrupted (Ctrl-C) mid-reply: the pipe's framing is lost, no more requests
+            raise
         finally:
             self.w.busy = False
         if not ok:
@@ -163,6 +166,9 @@ def submit(setup, a, b, threads: int, stream=None):
     except OSError:
         w.alive = w.busy = False
         return None
+    except BaseException:
+        w.alive = w.busy = False  # interrupted mid-request: the worker waits for the rest; no more requests
+        raise
     w.sent += 1
     w.held = (stream, {a.index, b.index}) if stream is not None else (None, set())
     return Pending(w)
