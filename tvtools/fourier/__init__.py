@@ -61,8 +61,8 @@ RESYNC_BY_PRECISION = {"single": 256, "double": 1 << 16}
 #: The float64 state's period (kept under its old name).
 RESYNC = RESYNC_BY_PRECISION["double"]
 #: The float32 state's period for integer samples of at most 16 bits, whose frame differences are exact in
-#: float32 and whose measured error at 1024 frames (1-3e-7 of the largest coefficient) is that of float samples
-#: at 256 (docs/FOURIER.md, "Stability"): re-anchoring costs W/R of the sliding work, 3 % instead of 12.5 %.
+#: float32: measured at 1024 frames, 0.7-1.1e-7 of the largest coefficient, below float samples' 3.4e-7 at 256
+#: (docs/FOURIER.md, "Stability"); re-anchoring costs W/R of the sliding work, 3 % instead of 12.5 %.
 RESYNC_SINGLE_SHORT_INT = 1024
 
 
@@ -73,6 +73,8 @@ def default_resync(precision: str, dtype) -> int:
     if precision == "single" and dt.kind in "ui" and dt.itemsize <= 2:
         return RESYNC_SINGLE_SHORT_INT
     return RESYNC_BY_PRECISION[precision]
+
+
 #: Default tile (rows x samples per row): the unit of static detection and of
 #: the kernel's work; whole 256-sample row runs keep its memory traffic contiguous. 4096 samples: fewer
 #: per-tile overheads than 1024 (+5-45 %, measured, docs/FOURIER.md), the state (9 bands: 280 KiB in
