@@ -365,8 +365,8 @@ def run_smear(o: Options) -> None:
 @click.option("--engine", type=click.Choice(["numba", "numpy"]), default="numba", show_default=True,
               help="Eq. 5 kernel, or its slow numpy reference.")
 @click.option("--threads", type=int, default=None,
-              help="Threads of the tracking (blobs, and both directions of a pair at once) and of the flow "
-                   "correction (default: the cores); the output does not depend on it.")
+              help="Threads of the tracking and its flow correction (default: the cores); with more than one, "
+                   "both directions of a pair at once, each with half of them; the output does not depend on it.")
 @click.option("--parallel", type=click.Choice(["process", "thread"]), default="process", show_default=True,
               help="With more than one thread, track the second direction of each pair in a worker process (its "
                    "own Python interpreter: 1.3-1.4x faster on 2 cores) or in a thread; the output does not "

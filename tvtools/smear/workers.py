@@ -37,9 +37,10 @@ _worker = None
 
 def _write(fd: int, obj) -> None:
     data = pickle.dumps(obj, protocol=pickle.HIGHEST_PROTOCOL)
-    view = memoryview(_HEADER.pack(len(data)) + data)
-    while view:
-        view = view[os.write(fd, view):]
+    for part in (_HEADER.pack(len(data)), data):  # the header, then the pickle itself (not a copy of both)
+        view = memoryview(part)
+        while view:
+            view = view[os.write(fd, view):]
 
 
 def _read(fd: int):
