@@ -470,7 +470,10 @@ def test_warm_up_loads_the_streams_kernel_and_leaves_the_output_unchanged(static
     from numba import from_dtype
 
     sig = tuple(from_dtype(np.dtype(t)) for t in (pf._ring_flat.dtype, np.float64, pf.base_dtype))
-    assert any((a.dtype, b.dtype, c.dtype) == sig for a, _, b, c, *_ in nk._gather_plain.signatures)
+    if static_tol is None:  # every output through the batch kernel (outputs alone: K = 1)
+        assert any((a.dtype, b.dtype, c.dtype) == sig for a, _, b, _, _, c, *_ in nk._gather_batch.signatures)
+    else:
+        assert any((a.dtype, b.dtype, c.dtype) == sig for a, _, b, c, *_ in nk._gather_plain.signatures)
     got = pf.run((d, FrameMeta.regular(i, 480.0)) for i, d in enumerate(frames))
     want = Prefilter(header, 60.0, "triangle", engine="numpy").run(
         (d, FrameMeta.regular(i, 480.0)) for i, d in enumerate(frames))
@@ -517,9 +520,10 @@ def test_time_order_and_shape_errors():
 # -- Numba kernels against the numpy reference ------------------------------
 
 def float32_bound(w, frames):
-    """Documented bound (docs/PREFILTER.md): |err| <= gamma_{ceil(n/4)+4} * sum_k |w_k| |x_k|, u = 2^-24."""
+    """Documented bound (docs/PREFILTER.md): |err| <= gamma_{ceil(n/8)+9} * sum_k |w_k| |x_k|, u = 2^-24, for n
+    taps of consecutive frames."""
     n = len(w)
-    g = (math.ceil(n / 4) + 4) * 2.0 ** -24
+    g = (math.ceil(n / 8) + 9) * 2.0 ** -24
     g = g / (1 - g)
     return g * np.tensordot(np.abs(w), np.abs(frames.astype(np.float64)), axes=1)
 
@@ -535,6 +539,7 @@ def test_numba_gather_matches_the_numpy_reference(dtype, static):
         top = 255 if dtype == "uint8" else 65535
         ring = rng.integers(0, top + 1, (S, H * W)).astype(dtype)
     slots = rng.permutation(S)[:23].astype(np.int64)
+    seqs = np.arange(23, dtype=np.int64) + 5  # consecutive frames, the groups of eight starting mid-way
     w64 = rng.normal(0.05, 0.1, 23)
     w64 /= w64.sum()
     w64[0] += 1.0  # strong negative lobes: integer output must clip both ways
@@ -547,18 +552,19 @@ def test_numba_gather_matches_the_numpy_reference(dtype, static):
     out_n = np.empty(H * W, np.float32)
     out_r = np.empty(H * W, np.float32)
     cl = np.zeros(ntiles, np.int64)
-    nk.gather(ring, slots, w64.astype(np.float32), out_n, np.empty(H * W, np.float32), W, th, tw, dyn, prev, cl,
-              lut, False, 0.0)
-    ref.gather(ring, slots, w64, out_r, None, W, th, tw, dyn, prev, cl, lut, False, 0.0)
+    nk.gather(ring, slots, seqs, w64.astype(np.float32), out_n, np.empty(H * W, np.float32), W, th, tw, dyn, prev,
+              cl, lut, False, 0.0)
+    ref.gather(ring, slots, seqs, w64, out_r, None, W, th, tw, dyn, prev, cl, lut, False, 0.0)
     bound = float32_bound(w64.astype(np.float32).astype(np.float64), ring[slots]) + np.abs(out_r) * 2.0 ** -24
     assert np.all(np.abs(out_n.astype(np.float64) - out_r.astype(np.float64)) <= bound + 1e-30)
     # quantised output: equal up to ties at .5
     if dtype != "float32":
         qn, qr = np.empty(H * W, dtype), np.empty(H * W, dtype)
         cn, cr = np.zeros(ntiles, np.int64), np.zeros(ntiles, np.int64)
-        nk.gather(ring, slots, w64.astype(np.float32), qn, np.empty(H * W, np.float32), W, th, tw, dyn,
+        nk.gather(ring, slots, seqs, w64.astype(np.float32), qn, np.empty(H * W, np.float32), W, th, tw, dyn,
                   prev.astype(dtype), cn, lut, True, float(top))
-        ref.gather(ring, slots, w64, qr, None, W, th, tw, dyn, prev.astype(dtype), cr, lut, True, float(top))
+        ref.gather(ring, slots, seqs, w64, qr, None, W, th, tw, dyn, prev.astype(dtype), cr, lut, True,
+                   float(top))
         assert np.abs(qn.astype(int) - qr.astype(int)).max() <= 1
         # they differ only where the exact value lies within the float32 bound of a rounding tie
         exact = np.tensordot(w64, ring[slots].astype(np.float64), axes=1)
@@ -573,15 +579,16 @@ def test_numba_gather_matches_the_numpy_reference(dtype, static):
 @pytest.mark.parametrize("static", [False, True])
 def test_numba_gather_across_chunk_boundaries(ntaps, use_lut, static):
     """Segments longer than the kernel's accumulator chunk (whole chunks plus a remainder, in bands and in
-    tiles), 1-3 remainder taps, with and without a LUT: quantised output equal to the float64 reference except
-    within the float32 bound of a rounding tie, and the clipped counts agree."""
+    tiles), partial groups of eight at both ends, with and without a LUT: quantised output equal to the float64
+    reference except within the float32 bound of a rounding tie, and the clipped counts agree."""
     rng = np.random.default_rng(11 + ntaps)
-    C = nk._CHUNK
+    C = nk._BCHUNK
     W = 2 * C + 37 if static else C // 3 + 5  # a 16-row band then spans several chunks and a remainder
     H = 19
     S = 40
     ring = rng.integers(0, 256, (S, H * W)).astype(np.uint8)
     slots = rng.permutation(S)[:ntaps].astype(np.int64)
+    seqs = np.arange(ntaps, dtype=np.int64) + 3
     w64 = rng.random(ntaps) + 0.1
     w64 /= w64.sum()
     if ntaps > 3:
@@ -596,9 +603,9 @@ def test_numba_gather_across_chunk_boundaries(ntaps, use_lut, static):
     lut = (np.arange(256) ** 1.5 / 255 ** 0.5).astype(np.float32) if use_lut else np.zeros(0, np.float32)
     qn, qr = np.empty(H * W, np.uint8), np.empty(H * W, np.uint8)
     cn, cr = np.zeros(ntiles, np.int64), np.zeros(ntiles, np.int64)
-    nk.gather(ring, slots, w64.astype(np.float32), qn, np.empty(H * W, np.float32), W, th, tw, dyn, prev, cn, lut,
-              True, 255.0)
-    ref.gather(ring, slots, w64, qr, None, W, th, tw, dyn, prev, cr, lut, True, 255.0)
+    nk.gather(ring, slots, seqs, w64.astype(np.float32), qn, np.empty(H * W, np.float32), W, th, tw, dyn, prev, cn,
+              lut, True, 255.0)
+    ref.gather(ring, slots, seqs, w64, qr, None, W, th, tw, dyn, prev, cr, lut, True, 255.0)
     x = lut[ring[slots]].astype(np.float64) if use_lut else ring[slots].astype(np.float64)
     exact = np.tensordot(w64, x, axes=1)
     bound = float32_bound(w64.astype(np.float32).astype(np.float64), x) + np.abs(exact) * 2.0 ** -24 + 1e-6
@@ -616,23 +623,30 @@ def test_numba_gather_across_chunk_boundaries(ntaps, use_lut, static):
     np.testing.assert_array_equal(qn[~dyn[tile]], prev[~dyn[tile]])
 
 
-def _runs(rng, K, S, lo=3, hi=40):
+def _runs(rng, K, S, lo=3, hi=40, gaps=False):
     """K consecutive outputs' tap runs over a ring of S slots, as a stream makes them: each run a contiguous
-    stretch of the time-ordered frames (ring rows in a scrambled order), later outputs starting later."""
+    stretch of the time-ordered frames (ring rows in a scrambled order), later outputs starting later, and
+    their frames' sequence numbers (from a random first one, so groups of eight start anywhere). ``gaps``:
+    some taps dropped from each run (a strobe kernel, dropped taps)."""
     rows = rng.permutation(S).astype(np.int64)
-    runs, start = [], 0
+    first = int(rng.integers(0, 1000))
+    runs, seqs, start = [], [], 0
     for _ in range(K):
         n = int(rng.integers(lo, hi))
         start = min(start + int(rng.integers(0, 10)), S - n)
-        runs.append(rows[start:start + n])
-    return runs
+        keep = np.arange(start, start + n)
+        if gaps and n > 2:
+            keep = keep[rng.random(n) < 0.6] if (rng.random(n) < 0.6).any() else keep[:1]
+        runs.append(rows[keep])
+        seqs.append((first + keep).astype(np.int64))
+    return runs, seqs
 
 
 @pytest.mark.parametrize("dtype", ["uint8", "uint16", "float32"])
-@pytest.mark.parametrize("K", [1, 2, 3, 4])
+@pytest.mark.parametrize("K", [1, 2, 3, 5, 8])
 @pytest.mark.parametrize("acc", [np.float32, np.float64])
 def test_numba_gather_batch_matches_the_reference_within_the_float32_bound(dtype, K, acc):
-    """K outputs in one pass (frames in groups of four, outputs in blocks of 1-4 accumulators, bands longer than
+    """K outputs in one pass (frames in groups of eight, outputs in blocks of 1-5 accumulators, bands longer than
     the accumulator chunk): each output within the documented bound of the float64 reference (float output),
     equal to it except within that bound of a rounding tie (integer output), clipped counts agreeing."""
     rng = np.random.default_rng(K * 7 + len(dtype))
@@ -643,7 +657,7 @@ def test_numba_gather_batch_matches_the_reference_within_the_float32_bound(dtype
     else:
         top = 255 if dtype == "uint8" else 65535
         ring = rng.integers(0, top + 1, (S, H * W)).astype(dtype)
-    runs = _runs(rng, K, S)
+    runs, seqs = _runs(rng, K, S)
     w64 = []
     for r in runs:
         w = rng.normal(0.05, 0.1, r.size)
@@ -652,20 +666,21 @@ def test_numba_gather_batch_matches_the_reference_within_the_float32_bound(dtype
         w[-1] -= 0.8
         w64.append(w)
     bands = (H + th - 1) // th
-    scratch = np.empty((bands, 4, nk._BCHUNK), acc)
+    scratch = np.empty((bands, 8, nk._BCHUNK), acc)
     quantise = dtype != "float32"
     out_dtype = dtype if quantise else "float32"
     on, orf = np.empty((K, H * W), out_dtype), np.empty((K, H * W), out_dtype)
     cn, cr = np.zeros(bands, np.int64), np.zeros(bands, np.int64)
     wk = [w.astype(acc) for w in w64]
-    nk.gather_batch(ring, runs, wk, on, scratch, W, th, cn, quantise, float(top))
-    ref.gather_batch(ring, runs, [w.astype(np.float64) for w in wk], orf, None, W, th, cr, quantise, float(top))
+    nk.gather_batch(ring, runs, seqs, wk, on, scratch, W, th, cn, quantise, float(top))
+    ref.gather_batch(ring, runs, seqs, [w.astype(np.float64) for w in wk], orf, None, W, th, cr, quantise,
+                     float(top))
     u = 2.0 ** -24 if acc is np.float32 else 2.0 ** -53
     differ_total = 0
     for j, (r, w) in enumerate(zip(runs, wk, strict=True)):
         x = ring[r].astype(np.float64)
         exact = np.tensordot(w.astype(np.float64), x, axes=1)
-        g = (math.ceil(r.size / 4) + 4) * u
+        g = (math.ceil(r.size / 8) + 9) * u  # gamma_(ceil(n/8) + 9): docs/PREFILTER.md, section 4
         bound = g / (1 - g) * np.tensordot(np.abs(w.astype(np.float64)), np.abs(x), axes=1) + np.abs(exact) * u
         if not quantise:
             assert np.all(np.abs(on[j].astype(np.float64) - exact) <= bound + 2.0 ** -24 * np.abs(exact) + 1e-30)
@@ -679,40 +694,90 @@ def test_numba_gather_batch_matches_the_reference_within_the_float32_bound(dtype
         assert cr.sum() > 0 and abs(int(cn.sum()) - int(cr.sum())) <= differ_total
 
 
+@pytest.mark.parametrize("dtype", ["uint8", "uint16", "float32"])
+@pytest.mark.parametrize("acc", [np.float32, np.float64])
+def test_an_output_is_bit_for_bit_the_same_alone_or_in_any_batch(dtype, acc):
+    """Each output of a batch of eight equals, bit for bit (and in its clipped count), the same output computed
+    alone and in a smaller batch with other neighbours: the groups are fixed by sequence number, so a run's
+    values do not depend on how the worker's timing batched its outputs. With gaps in the taps too, and with
+    any number of workers sharing the bands."""
+    rng = np.random.default_rng(len(dtype) + (acc is np.float64))
+    W, H, S, th = 301, 9, 90, 4
+    if dtype == "float32":
+        ring = (rng.random((S, H * W)) * 4 - 1).astype(np.float32)
+        top = 0.0
+    else:
+        top = 255 if dtype == "uint8" else 65535
+        ring = rng.integers(0, top + 1, (S, H * W)).astype(dtype)
+    quantise = dtype != "float32"
+    bands = (H + th - 1) // th
+    scratch = np.empty((bands, 8, nk._BCHUNK), acc)
+    for gaps in (False, True):
+        runs, seqs = _runs(rng, 8, S, lo=5, hi=40, gaps=gaps)
+        w = []
+        for r in runs:
+            x = rng.normal(0.05, 0.2, r.size)
+            w.append((x / x.sum()).astype(acc))
+        K = len(runs)
+        outs = np.empty((K, H * W), dtype if quantise else "float32")
+        clipped = np.zeros(bands, np.int64)
+        nk.gather_batch(ring, runs, seqs, w, outs, scratch, W, th, clipped, quantise, float(top))
+        for lo, hi in [(j, j + 1) for j in range(K)] + [(2, 5), (0, 3), (5, 8)]:
+            sub_out = np.empty((hi - lo, H * W), outs.dtype)
+            c = np.zeros(bands, np.int64)
+            nk.gather_batch(ring, runs[lo:hi], seqs[lo:hi], w[lo:hi], sub_out, scratch, W, th, c, quantise,
+                            float(top))
+            assert sub_out.tobytes() == outs[lo:hi].tobytes(), (gaps, lo, hi)
+        for workers in (1, 2, 3, 7):  # the workers share the bands: any number gives the same values
+            other = np.empty_like(outs)
+            c = np.zeros(bands, np.int64)
+            nk.gather_batch(ring, runs, seqs, w, other, np.empty((workers, 8, nk._BCHUNK), acc), W, th, c,
+                            quantise, float(top))
+            assert other.tobytes() == outs.tobytes() and np.array_equal(c, clipped), workers
+        if quantise:
+            assert clipped.sum() > 0
+
+
 def test_batch_plan_holds_every_outputs_weights_once():
-    """The plan's groups of four frames give back each output's weights on its own rows and zero elsewhere, and
-    each group's output range covers exactly the outputs its frames belong to."""
+    """The plan's groups are the frames' sequence numbers divided by eight, in time order, each frame at its
+    number mod eight with its weight in each output it belongs to and zero elsewhere; a position no output reads
+    holds a frame of the same group at zero weight; each group's output range covers exactly the outputs its
+    frames belong to (with gaps in the taps too)."""
     rng = np.random.default_rng(2)
-    for K in (1, 2, 3, 4):
+    for K in (1, 2, 3, 4, 8):
         for _ in range(20):
-            runs = _runs(rng, K, 70, lo=1, hi=35)
+            runs, seqs = _runs(rng, K, 70, lo=1, hi=35, gaps=bool(rng.integers(0, 2)))
             w = [rng.random(r.size) + 0.1 for r in runs]
-            gslots, gw, glo, ghi = nk.batch_plan(runs, w, np.float64)
-            dense = np.zeros((70, K))
-            for j, (r, wj) in enumerate(zip(runs, w, strict=True)):
-                dense[r, j] = wj
-            got = np.zeros((70, K))
-            for g in range(gslots.shape[0]):
-                for f in range(4):
-                    got[gslots[g, f], :] += gw[g, f, :K]
-                nz = np.nonzero(gw[g, :, :K].any(axis=0))[0]
+            gslots, gw, glo, ghi = nk.batch_plan(runs, seqs, w, np.float64)
+            slot_of = {int(q): int(x) for r, sq in zip(runs, seqs, strict=True) for x, q in zip(r, sq, strict=True)}
+            ids = sorted({q // 8 for q in slot_of})
+            assert gslots.shape == (len(ids), 8) and gw.shape == (len(ids), 8, K)
+            want = np.zeros((len(ids), 8, K))
+            for j, (sq, wj) in enumerate(zip(seqs, w, strict=True)):
+                for q, x in zip(sq.tolist(), wj, strict=True):
+                    want[ids.index(q // 8), q % 8, j] = x
+            np.testing.assert_array_equal(gw, want)
+            for g, gid in enumerate(ids):
+                members = {slot_of[q] for q in slot_of if q // 8 == gid}
+                for f in range(8):
+                    if gid * 8 + f in slot_of:
+                        assert gslots[g, f] == slot_of[gid * 8 + f]
+                    else:
+                        assert gslots[g, f] in members and not gw[g, f].any()
+                nz = np.nonzero(gw[g].any(axis=0))[0]
                 assert (glo[g], ghi[g]) == (nz[0], nz[-1])
-                assert not gw[g, :, K:].any()
-            np.testing.assert_array_equal(got, dense)
-            union = {int(x) for r in runs for x in r}
-            assert set(gslots.ravel().tolist()) == union and gslots.shape[0] == (len(union) + 3) // 4
 
 
 def test_asynchronous_batches_only_when_outputs_queue_up():
-    """A reader far ahead of the worker gets outputs computed several at a time (and the same frames as one at
-    a time, up to rounding ties); a live source slower than the worker gets each output alone; a stream whose
+    """A reader far ahead of the worker gets outputs computed several at a time (and bit for bit the frames of
+    one at a time); a live source slower than the worker gets each output alone; a stream whose
     larger ring would pass 512 MiB does not batch; a LUT stream does not batch."""
     header = StreamHeader(width=1024, height=64, dtype="uint8", fps=500.0)
     rng = np.random.default_rng(4)
     frames = rng.integers(0, 256, (16, 64, 1024)).astype(np.uint8)
     metas = [FrameMeta.regular(i, 500.0) for i in range(200)]
     pa = Prefilter(header, 60.0, "mitchell", asynchronous=True)
-    assert pa.batch == 4
+    assert pa.batch == 8
     got = []
     for i in range(200):
         got.extend(f.data.copy() for f in pa.push(frames[i % 16], metas[i]))
@@ -720,7 +785,7 @@ def test_asynchronous_batches_only_when_outputs_queue_up():
     want = Prefilter(header, 60.0, "mitchell").run((frames[i % 16], metas[i]) for i in range(200))
     assert len(got) == len(want) > 15 and pa.stats.batched >= len(got) // 2
     for a, b in zip(got, want, strict=True):
-        assert np.abs(a.astype(int) - b.data.astype(int)).max() <= 1 and np.count_nonzero(a != b.data) < 20
+        np.testing.assert_array_equal(a, b.data)
     import time as _time
 
     small = StreamHeader(width=16, height=8, dtype="uint8", fps=500.0)
@@ -927,8 +992,8 @@ for name, lut, quantise, dtype in (("q", np.zeros(0, np.float32), True, np.uint8
                                    ("lut", d["lut"], True, np.uint8)):
     o = np.empty(d["ring"].shape[1], dtype)
     cl = np.zeros(d["dyn"].shape[0], np.int64)
-    nk.gather(d["ring"], d["slots"], d["w"], o, np.empty(o.shape[0], np.float32), int(d["wc"]), 8, int(d["wc"]),
-              d["dyn"], np.zeros(1, dtype), cl, lut, quantise, 255.0)
+    nk.gather(d["ring"], d["slots"], d["seqs"], d["w"], o, np.empty(o.shape[0], np.float32), int(d["wc"]), 8,
+              int(d["wc"]), d["dyn"], np.zeros(1, dtype), cl, lut, quantise, 255.0)
     outs[name], outs[name + "_clipped"] = o, cl
 np.savez(sys.argv[2], **outs)
 print("wide" if on else "narrow")
@@ -942,8 +1007,8 @@ def _gather_all(d):
                                        ("lut", d["lut"], True, np.uint8)):
         o = np.empty(d["ring"].shape[1], dtype)
         cl = np.zeros(d["dyn"].shape[0], np.int64)
-        nk.gather(d["ring"], d["slots"], d["w"], o, np.empty(o.shape[0], np.float32), int(d["wc"]), 8, int(d["wc"]),
-                  d["dyn"], np.zeros(1, dtype), cl, lut, quantise, 255.0)
+        nk.gather(d["ring"], d["slots"], d["seqs"], d["w"], o, np.empty(o.shape[0], np.float32), int(d["wc"]), 8,
+                  int(d["wc"]), d["dyn"], np.zeros(1, dtype), cl, lut, quantise, 255.0)
         outs[name], outs[name + "_clipped"] = o, cl
     return outs
 
@@ -963,7 +1028,8 @@ def test_wide_vectors_give_bit_identical_outputs(tmp_path):
     w[0] += 1.2
     w[1] -= 1.2
     d = {"ring": rng.integers(0, 256, (40, H * wc)).astype(np.uint8),
-         "slots": rng.permutation(40)[:33].astype(np.int64), "w": w.astype(np.float32),
+         "slots": rng.permutation(40)[:33].astype(np.int64), "seqs": np.arange(33, dtype=np.int64) + 2,
+         "w": w.astype(np.float32),
          "lut": (np.arange(256) ** 2.2 / 255 ** 1.2).astype(np.float32), "wc": np.int64(wc),
          "dyn": np.ones((H + 7) // 8, np.bool_)}
     np.savez(tmp_path / "in.npz", **d)

@@ -47,7 +47,7 @@ def test_float32_bound_with_a_kernel_thousands_of_frames_long():
         w = gaussian_weights(metas[lo:hi + 1], a.meta.tags["t_center"], 1 / rate, sigma, trunc)
         x = data[lo:hi + 1].astype(np.float64)
         exact = np.tensordot(w, x, axes=1)
-        g = (math.ceil(len(w) / 4) + 4) * 2.0 ** -24
+        g = (math.ceil(len(w) / 8) + 9) * 2.0 ** -24  # gamma_(ceil(n/8)+9): docs/PREFILTER.md, section 4
         bound = g / (1 - g) * np.tensordot(np.abs(w), x, axes=1) + exact * 2.0 ** -24
         err = np.abs(a.data - exact)
         assert np.all(err <= bound)

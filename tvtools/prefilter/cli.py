@@ -32,6 +32,8 @@ from tvtools.cli.common import (
 from tvtools.cli.progress import Progress
 from tvtools.frames.errors import UserError
 
+MAX_BATCH = 8  # tvtools.prefilter.stream.MAX_BATCH, not imported here: --help stays free of numpy (a test checks)
+
 EXAMPLES = """\b
 Examples:
   tv-capture --scene fan --fps 500 --frames 1000 | tv-prefilter --rate 60 --kernel mitchell | tv-convert -o fan60.mp4
@@ -68,7 +70,7 @@ class Options:
     engine: str
     threads: int | None
     quiet: bool
-    batch: int = 4
+    batch: int = MAX_BATCH
 
 
 def parse_rate(text: str) -> float:
@@ -250,7 +252,7 @@ def run_prefilter(o: Options) -> None:
               help="Numba kernels, or the slow float64 numpy reference.")
 @click.option("--threads", type=int, default=None,
               help="Numba threads (default: all cores but one, which reads the input).")
-@click.option("--batch", type=click.IntRange(1, 4), default=4, show_default=True,
+@click.option("--batch", type=click.IntRange(1, MAX_BATCH), default=MAX_BATCH, show_default=True,
               help="When outputs queue up (input faster than they are computed one by one), compute up to N "
                    "together, each input frame read once for all of them; 1: always one at a time.")
 @click.option("--print-kernel", is_flag=True, help="Print the kernel as text (u in output periods, m(u)) and exit.")

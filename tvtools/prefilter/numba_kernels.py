@@ -9,14 +9,18 @@ channels``) and a frame to one vector of ``H * Wc`` samples; the ring of
 input frames is ``(slots, H * Wc)``. Work is split into tiles of ``th`` rows
 by ``tw`` samples (``tw >= Wc``: full-width bands, one contiguous segment);
 tiles run in parallel (``prange``). Inside a tile the work goes in chunks of
-``_CHUNK`` samples: for each chunk the taps are the outer loop, four taps per
-accumulator update, so each pass streams four input segments past one 8 KiB
-accumulator that stays in L1, and the chunk is rounded and stored as soon as
-its last tap is in (no second pass over a frame-sized accumulator). Inner
-loops index slices with the loop variable itself (no ``a[off + i]``, which
-Numba's negative-index wraparound would turn into gathers/scatters). The
-accumulation order is fixed; the only ``fastmath`` flag is ``contract`` (FMA,
-one rounding fewer), so the float32 error bound in ``docs/PREFILTER.md`` holds.
+``_BCHUNK`` samples: for each chunk the input frames are the outer loop, eight
+at a time (a *group*: frames 8g..8g+7 of the stream, fixed by their sequence
+numbers), each group's samples converted once and multiplied into every
+output being computed that it belongs to, so one accumulator load and store
+takes eight frames; the chunk is rounded and stored as soon as its last group
+is in (no second pass over a frame-sized accumulator). Inner loops index
+slices with the loop variable itself (no ``a[off + i]``, which Numba's
+negative-index wraparound would turn into gathers/scatters). The accumulation
+order is fixed and the same for an output computed alone (:func:`gather`) or
+with others (:func:`gather_batch`); the only ``fastmath`` flag of the sums is
+``contract`` (FMA, one rounding fewer), so the float32 error bound in
+``docs/PREFILTER.md`` holds.
 """
 
 from __future__ import annotations
@@ -29,110 +33,167 @@ quiet_spin()  # before numba starts its OpenMP threads (tvtools/openmp.py)
 
 from numba import njit, prange  # noqa: E402
 
-_CHUNK = 2048  # samples per accumulator chunk: 8 KiB of float32 that stays in L1 while every tap streams past
+# -- groups of eight frames -------------------------------------------------------------------------------------
+# A 500 -> 60 Hz Mitchell output reads 33 input frames and each input frame is read again by the next three
+# outputs, each read converting its samples to float once more. Computing K consecutive outputs in one pass reads
+# every frame of their union once per chunk, converts it once, and multiplies it into each output it belongs to:
+# frames go in groups of eight (their samples held in registers), outputs in blocks of up to five accumulators
+# (a group of eight frames, about one output period at 500 -> 60 Hz, belongs to four or five outputs), so one
+# conversion feeds up to five FMAs and one accumulator load and store takes eight frames. Measured against
+# groups of four frames with blocks of up to four outputs (pairs summed as before), same run, 8 outputs per
+# batch, 1 MPixel uint8: 1.16-1.18x the throughput, on one thread and on two; blocks of at most four outputs
+# (a five-output group as four plus one) gave only 1.06-1.09x.
+#
+# The groups are fixed by the frames' sequence numbers (frames 8g..8g+7 of the stream form group g, whichever
+# outputs are computed together), a frame outside an output weighs exactly 0 in it, and every group's sum is
+# the same chain of FMAs: so an output's value is bit for bit the same alone and in any batch, and a run does
+# not depend on how the worker's timing happened to batch its outputs (for finite samples: 0 * x = 0).
+
+_BCHUNK = 8192  # samples per chunk: K <= 8 accumulators of 32 KiB (L2) while each frame group streams past
+_GROUP = 8  # frames per group (registers: 8 samples + up to 5 accumulators; the 40 weights come from memory)
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _col8(w, j):
+    """The eight frames' weights in output column j of a group's (8, K + 4) weight block."""
+    return (w[0, j], w[1, j], w[2, j], w[3, j], w[4, j], w[5, j], w[6, j], w[7, j])
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _x8(a, i, t):
+    """Sample i of the group's eight frame segments, converted to the accumulator type t."""
+    return (t(a[0][i]), t(a[1][i]), t(a[2][i]), t(a[3][i]), t(a[4][i]), t(a[5][i]), t(a[6][i]), t(a[7][i]))
+
+
+@njit(cache=True, nogil=True, fastmath={"contract"}, inline="always")
+def _dot8(v, x, zero):
+    """sum_f v[f] * x[f] as a chain in frame order from ``zero`` (+0.0), so that with FMA every step is
+    fma(v[f], x[f], s) and no choice is left of which product to fuse (the same code alone or in a batch; +0.0
+    + p cannot fold to p without ``nsz``, so the zero stays): each term passes at most eight roundings."""
+    return (((((((zero + v[0] * x[0]) + v[1] * x[1]) + v[2] * x[2]) + v[3] * x[3]) + v[4] * x[4])
+             + v[5] * x[5]) + v[6] * x[6]) + v[7] * x[7]
 
 
 @njit(cache=True, nogil=True, fastmath={"contract"})
-def _segment_sum(ring, slots, w, off, n, ac):
-    """ac[0:n] = sum_k w[k] * x_k[off:off+n]: taps in groups of four, the first group
-    initialising the accumulator (no zeroing pass), a remainder of 1-3 taps handled one by one.
-    ``contract`` only lets each multiply fuse with the add after it (FMA: one rounding fewer, so the
-    float32 bound of docs/PREFILTER.md still holds; the test of the bound covers it)."""
-    nt = slots.shape[0]
-    k = 0
-    if nt >= 4:
-        a0 = ring[slots[0], off:off + n]
-        a1 = ring[slots[1], off:off + n]
-        a2 = ring[slots[2], off:off + n]
-        a3 = ring[slots[3], off:off + n]
-        w0, w1, w2, w3 = w[0], w[1], w[2], w[3]
-        for i in range(n):
-            ac[i] = (w0 * a0[i] + w1 * a1[i]) + (w2 * a2[i] + w3 * a3[i])
-        k = 4
-    else:
-        for i in range(n):
-            ac[i] = 0.0
-    while k + 4 <= nt:
-        a0 = ring[slots[k], off:off + n]
-        a1 = ring[slots[k + 1], off:off + n]
-        a2 = ring[slots[k + 2], off:off + n]
-        a3 = ring[slots[k + 3], off:off + n]
-        w0, w1, w2, w3 = w[k], w[k + 1], w[k + 2], w[k + 3]
-        for i in range(n):
-            ac[i] += (w0 * a0[i] + w1 * a1[i]) + (w2 * a2[i] + w3 * a3[i])
-        k += 4
-    while k < nt:
-        a0 = ring[slots[k], off:off + n]
-        w0 = w[k]
-        for i in range(n):
-            ac[i] += w0 * a0[i]
-        k += 1
-
-
-@njit(cache=True, nogil=True, fastmath={"contract"})
-def _segment_sum_lut(ring, slots, w, off, n, ac, lut):
-    """ac[0:n] = sum_k w[k] * lut[x_k[off:off+n]] (integer samples decoded to linear light)."""
+def _group5(a, w, q, n, c0, c1, c2, c3, c4):
+    """c{j}[0:n] += sum_f w[f, q + j] * a[f][0:n] over the group's eight frames f, for outputs q..q+4."""
+    v0, v1, v2, v3, v4 = _col8(w, q), _col8(w, q + 1), _col8(w, q + 2), _col8(w, q + 3), _col8(w, q + 4)
+    t = c0.dtype.type
+    z = t(0.0)
     for i in range(n):
-        ac[i] = 0.0
-    nt = slots.shape[0]
-    k = 0
-    while k + 4 <= nt:
-        a0 = ring[slots[k], off:off + n]
-        a1 = ring[slots[k + 1], off:off + n]
-        a2 = ring[slots[k + 2], off:off + n]
-        a3 = ring[slots[k + 3], off:off + n]
-        w0, w1, w2, w3 = w[k], w[k + 1], w[k + 2], w[k + 3]
-        for i in range(n):
-            ac[i] += (w0 * lut[a0[i]] + w1 * lut[a1[i]]) + (w2 * lut[a2[i]] + w3 * lut[a3[i]])
-        k += 4
-    while k < nt:
-        a0 = ring[slots[k], off:off + n]
-        w0 = w[k]
-        for i in range(n):
-            ac[i] += w0 * lut[a0[i]]
-        k += 1
+        x = _x8(a, i, t)
+        c0[i] += _dot8(v0, x, z)
+        c1[i] += _dot8(v1, x, z)
+        c2[i] += _dot8(v2, x, z)
+        c3[i] += _dot8(v3, x, z)
+        c4[i] += _dot8(v4, x, z)
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, fastmath={"contract"})
+def _group4(a, w, q, n, c0, c1, c2, c3):
+    """:func:`_group5` for the four outputs q..q+3."""
+    v0, v1, v2, v3 = _col8(w, q), _col8(w, q + 1), _col8(w, q + 2), _col8(w, q + 3)
+    t = c0.dtype.type
+    z = t(0.0)
+    for i in range(n):
+        x = _x8(a, i, t)
+        c0[i] += _dot8(v0, x, z)
+        c1[i] += _dot8(v1, x, z)
+        c2[i] += _dot8(v2, x, z)
+        c3[i] += _dot8(v3, x, z)
+
+
+@njit(cache=True, nogil=True, fastmath={"contract"})
+def _group3(a, w, q, n, c0, c1, c2):
+    """:func:`_group5` for the three outputs q..q+2."""
+    v0, v1, v2 = _col8(w, q), _col8(w, q + 1), _col8(w, q + 2)
+    t = c0.dtype.type
+    z = t(0.0)
+    for i in range(n):
+        x = _x8(a, i, t)
+        c0[i] += _dot8(v0, x, z)
+        c1[i] += _dot8(v1, x, z)
+        c2[i] += _dot8(v2, x, z)
+
+
+@njit(cache=True, nogil=True, fastmath={"contract"})
+def _group2(a, w, q, n, c0, c1):
+    """:func:`_group5` for the two outputs q, q+1."""
+    v0, v1 = _col8(w, q), _col8(w, q + 1)
+    t = c0.dtype.type
+    z = t(0.0)
+    for i in range(n):
+        x = _x8(a, i, t)
+        c0[i] += _dot8(v0, x, z)
+        c1[i] += _dot8(v1, x, z)
+
+
+@njit(cache=True, nogil=True, fastmath={"contract"})
+def _group1(a, w, q, n, c0):
+    """:func:`_group5` for the one output q."""
+    v0 = _col8(w, q)
+    t = c0.dtype.type
+    z = t(0.0)
+    for i in range(n):
+        c0[i] += _dot8(v0, _x8(a, i, t), z)
+
+
+@njit(cache=True, nogil=True, fastmath={"reassoc"})
 def _store(ac, o, n, quantise, top):
     """o[0:n] = ac[0:n], rounded half up and clipped to 0..top when quantising; returns the clipped count.
-    Rounding stays in the accumulator's type (``np.floor``: ``math.floor`` would go through int64)."""
-    clipped = 0
+    Rounding stays in the accumulator's type (``np.floor``: ``math.floor`` would go through int64). The count
+    is summed in float32 (exact: n <= 2^24) so the loop vectorises in float lanes; Numba widens integer sums to
+    int64, which halved the vector width and made this loop 2.6x slower. ``reassoc`` only lets that sum of
+    zeros and ones be reordered (exact in any order); the rounding and clipping are not reassociable."""
+    clipped = np.float32(0.0)
     if quantise:
-        half = np.float32(0.5)
-        zero = np.float32(0.0)
+        half = ac.dtype.type(0.5)
+        zero = ac.dtype.type(0.0)
+        one = np.float32(1.0)
+        nil = np.float32(0.0)
         for i in range(n):
             v = np.floor(ac[i] + half)
-            lo = v < zero
-            hi = v > top
-            clipped += lo + hi
-            o[i] = min(max(v, zero), top)
+            c = min(max(v, zero), top)
+            clipped += one if c != v else nil
+            o[i] = np.int32(c)  # exact (an integer in 0..top); through int32 the conversion vectorises
     else:
         for i in range(n):
             o[i] = ac[i]
-    return clipped
+    return int(clipped)
+
+
+@njit(cache=True, nogil=True, fastmath={"contract"})
+def _group1_lut(a, w, n, c0, lut):
+    """:func:`_group1` for output 0, integer samples decoded to linear light through ``lut``."""
+    v0 = _col8(w, 0)
+    z = c0.dtype.type(0.0)
+    for i in range(n):
+        x = (lut[a[0][i]], lut[a[1][i]], lut[a[2][i]], lut[a[3][i]], lut[a[4][i]], lut[a[5][i]], lut[a[6][i]],
+             lut[a[7][i]])
+        c0[i] += _dot8(v0, x, z)
 
 
 @njit(cache=True, nogil=True)
-def _segment_plain(ring, slots, w, off, n, o, ac, lut, quantise, top):
-    """o[0:n] = the output samples [off, off + n), computed _CHUNK samples at a time in ``ac`` (the
-    accumulator stays in L1 across all taps, then goes straight to the store); returns the clipped count."""
+def _segment(ring, gslots, gw, off, n, o, ac, lut, quantise, top):
+    """o[0:n] = one output's samples [off, off + n), _BCHUNK samples at a time in ``ac`` (the accumulator
+    stays in cache while every group streams past, then goes straight to the store); returns the clipped
+    count. ``lut`` None: samples as they are (that variant compiles without the LUT branch)."""
     clipped = 0
-    for c0 in range(0, n, _CHUNK):
-        m = min(_CHUNK, n - c0)
-        _segment_sum(ring, slots, w, off + c0, m, ac)
-        clipped += _store(ac, o[c0:c0 + m], m, quantise, top)
-    return clipped
-
-
-@njit(cache=True, nogil=True)
-def _segment_lut(ring, slots, w, off, n, o, ac, lut, quantise, top):
-    """:func:`_segment_plain` through a LUT."""
-    clipped = 0
-    for c0 in range(0, n, _CHUNK):
-        m = min(_CHUNK, n - c0)
-        _segment_sum_lut(ring, slots, w, off + c0, m, ac, lut)
-        clipped += _store(ac, o[c0:c0 + m], m, quantise, top)
+    for c0 in range(0, n, _BCHUNK):
+        m = min(_BCHUNK, n - c0)
+        p = off + c0
+        c = ac[:m]
+        for i in range(m):
+            c[i] = 0.0
+        for g in range(gslots.shape[0]):
+            s = gslots[g]
+            a = (ring[s[0], p:p + m], ring[s[1], p:p + m], ring[s[2], p:p + m], ring[s[3], p:p + m],
+                 ring[s[4], p:p + m], ring[s[5], p:p + m], ring[s[6], p:p + m], ring[s[7], p:p + m])
+            if lut is None:
+                _group1(a, gw[g], 0, m, c)
+            else:
+                _group1_lut(a, gw[g], m, c, lut)
+        clipped += _store(c, o[c0:c0 + m], m, quantise, top)
     return clipped
 
 
@@ -153,13 +214,12 @@ def _tile_span(t, N, wc, th, tw):
 
 
 @njit(cache=True, nogil=True)
-def _gather_tile(t, ring, slots, w, out, acc, wc, th, tw, dyn, prev, lut, quantise, top):
+def _gather_tile(t, ring, gslots, gw, out, acc, wc, th, tw, dyn, prev, lut, quantise, top):
     """Tile ``t`` of :func:`gather` (its own scratch in ``acc``: tiles never overlap); returns the number of
-    clipped samples. ``lut`` None: samples as they are (Numba compiles that variant without the LUT branch,
-    which would not type for float samples); else integer samples decoded through it."""
+    clipped samples."""
     r0, c0, segs, seglen = _tile_span(t, out.shape[0], wc, th, tw)
     first = r0 * wc + c0
-    ac = acc[first:first + min(_CHUNK, seglen)]
+    ac = acc[first:first + min(_BCHUNK, seglen)]
     n = 0
     for s in range(segs):
         off = (r0 + s) * wc + c0
@@ -168,43 +228,41 @@ def _gather_tile(t, ring, slots, w, out, acc, wc, th, tw, dyn, prev, lut, quanti
             p = prev[off:off + seglen]
             for i in range(seglen):
                 o[i] = p[i]
-        elif lut is None:
-            n += _segment_plain(ring, slots, w, off, seglen, o, ac, lut, quantise, top)
         else:
-            n += _segment_lut(ring, slots, w, off, seglen, o, ac, lut, quantise, top)
+            n += _segment(ring, gslots, gw, off, seglen, o, ac, lut, quantise, top)
     return n
 
 
 @njit(cache=True, nogil=True, parallel=True)
-def _gather_plain(ring, slots, w, out, acc, wc, th, tw, dyn, prev, clipped, lut, quantise, top):
+def _gather_plain(ring, gslots, gw, out, acc, wc, th, tw, dyn, prev, clipped, lut, quantise, top):
     """:func:`gather` without a LUT (``top`` in the accumulator's type)."""
     ntiles = ((out.shape[0] // wc + th - 1) // th) * ((wc + tw - 1) // tw)
     for t in prange(ntiles):
-        clipped[t] = _gather_tile(t, ring, slots, w, out, acc, wc, th, tw, dyn, prev, None, quantise, top)
+        clipped[t] = _gather_tile(t, ring, gslots, gw, out, acc, wc, th, tw, dyn, prev, None, quantise, top)
 
 
 @njit(cache=True, nogil=True, parallel=True)
-def _gather_lut(ring, slots, w, out, acc, wc, th, tw, dyn, prev, clipped, lut, quantise, top):
+def _gather_lut(ring, gslots, gw, out, acc, wc, th, tw, dyn, prev, clipped, lut, quantise, top):
     """:func:`gather` through a LUT."""
     ntiles = ((out.shape[0] // wc + th - 1) // th) * ((wc + tw - 1) // tw)
     for t in prange(ntiles):
-        clipped[t] = _gather_tile(t, ring, slots, w, out, acc, wc, th, tw, dyn, prev, lut, quantise, top)
+        clipped[t] = _gather_tile(t, ring, gslots, gw, out, acc, wc, th, tw, dyn, prev, lut, quantise, top)
 
 
-def gather(ring, slots, w, out, acc, wc, th, tw, dyn, prev, clipped, lut, quantise, top):
-    """One output frame: ``out = sum_k w[k] * ring[slots[k]]`` per sample.
+def gather(ring, slots, seqs, w, out, acc, wc, th, tw, dyn, prev, clipped, lut, quantise, top):
+    """One output frame: ``out = sum_k w[k] * ring[slots[k]]`` per sample, tile by tile.
 
-    ring (S, N) input samples; slots (K,) int64 ring rows of the taps; w (K,)
-    their normalised weights (float32 or float64: the accumulator type);
-    out (N,) the output (uint8/uint16/float32); acc (N,) scratch of w's type;
-    wc samples per row; th x tw the tile; dyn (tiles,) bool: compute the tile
-    (else copy it from ``prev``, the previous output); clipped (tiles,) int64
-    receives each tile's count of clipped samples; lut: code -> linear value
-    (empty: none); quantise: round half up and clip to [0, top].
-    Reference: :func:`tvtools.prefilter.reference.gather`.
+    ring (S, N) input samples; slots (K,) int64 ring rows of the taps; seqs (K,) int64 their frames' sequence
+    numbers in the stream (they fix the groups of eight); w (K,) their normalised weights (float32 or float64:
+    the accumulator type); out (N,) the output (uint8/uint16/float32); acc (N,) scratch of w's type; wc samples
+    per row; th x tw the tile; dyn (tiles,) bool: compute the tile (else copy it from ``prev``, the previous
+    output); clipped (tiles,) int64 receives each tile's count of clipped samples; lut: code -> linear value
+    (empty: none); quantise: round half up and clip to [0, top]. The sums are :func:`gather_batch`'s, bit for
+    bit (the same groups and chains). Reference: :func:`tvtools.prefilter.reference.gather`.
     """
+    gslots, gw, _, _ = batch_plan([slots], [seqs], [w], acc.dtype)
     f = _gather_plain if lut.shape[0] == 0 else _gather_lut
-    f(ring, slots, w, out, acc, wc, th, tw, dyn, prev, clipped, lut, quantise, acc.dtype.type(top))
+    f(ring, gslots, gw, out, acc, wc, th, tw, dyn, prev, clipped, lut, quantise, acc.dtype.type(top))
 
 
 @njit(cache=True, nogil=True, fastmath=True)
@@ -326,135 +384,116 @@ def demosaic(raw, colour, out):
 
 
 # -- several outputs at once ------------------------------------------------------------------------------------
-# A 500 -> 60 Hz Mitchell output reads 33 input frames and each input frame is read again by the next three
-# outputs, each read converting its samples to float once more. Computing K consecutive outputs in one pass reads
-# every frame of their union once per chunk, converts it once, and multiplies it into each output it belongs to:
-# frames go in groups of four (their samples held in registers), outputs in blocks of four accumulators (in L1),
-# so one conversion feeds up to four FMAs and one accumulator update takes four frames.
 
-_BCHUNK = 4096  # samples per chunk: K <= 4 accumulators of 16 KiB (L2) while each frame group streams past
-
-
-@njit(cache=True, nogil=True, fastmath={"contract"})
-def _block4(a0, a1, a2, a3, w, q, n, c0, c1, c2, c3):
-    """c{j}[0:n] += sum_f w[f, q + j] * a_f[0:n] for four frames f and the four outputs q..q+3."""
-    w00, w01, w02, w03 = w[0, q], w[0, q + 1], w[0, q + 2], w[0, q + 3]
-    w10, w11, w12, w13 = w[1, q], w[1, q + 1], w[1, q + 2], w[1, q + 3]
-    w20, w21, w22, w23 = w[2, q], w[2, q + 1], w[2, q + 2], w[2, q + 3]
-    w30, w31, w32, w33 = w[3, q], w[3, q + 1], w[3, q + 2], w[3, q + 3]
-    t = c0.dtype.type
-    for i in range(n):
-        x0, x1, x2, x3 = t(a0[i]), t(a1[i]), t(a2[i]), t(a3[i])
-        c0[i] += (w00 * x0 + w10 * x1) + (w20 * x2 + w30 * x3)
-        c1[i] += (w01 * x0 + w11 * x1) + (w21 * x2 + w31 * x3)
-        c2[i] += (w02 * x0 + w12 * x1) + (w22 * x2 + w32 * x3)
-        c3[i] += (w03 * x0 + w13 * x1) + (w23 * x2 + w33 * x3)
-
-
-@njit(cache=True, nogil=True, fastmath={"contract"})
-def _block2(a0, a1, a2, a3, w, q, n, c0, c1):
-    """:func:`_block4` for the two outputs q, q+1."""
-    w00, w01 = w[0, q], w[0, q + 1]
-    w10, w11 = w[1, q], w[1, q + 1]
-    w20, w21 = w[2, q], w[2, q + 1]
-    w30, w31 = w[3, q], w[3, q + 1]
-    t = c0.dtype.type
-    for i in range(n):
-        x0, x1, x2, x3 = t(a0[i]), t(a1[i]), t(a2[i]), t(a3[i])
-        c0[i] += (w00 * x0 + w10 * x1) + (w20 * x2 + w30 * x3)
-        c1[i] += (w01 * x0 + w11 * x1) + (w21 * x2 + w31 * x3)
-
-
-@njit(cache=True, nogil=True, fastmath={"contract"})
-def _block1(a0, a1, a2, a3, w, q, n, c0):
-    """:func:`_block4` for the one output q."""
-    w00, w10, w20, w30 = w[0, q], w[1, q], w[2, q], w[3, q]
-    t = c0.dtype.type
-    for i in range(n):
-        c0[i] += (w00 * t(a0[i]) + w10 * t(a1[i])) + (w20 * t(a2[i]) + w30 * t(a3[i]))
+@njit(cache=True, nogil=True)
+def _batch_band(t, ring, gslots, gw, glo, ghi, outs, acc, wc, th, quantise, top):
+    """Band ``t`` (``th`` full rows) of every output of the plan, in ``acc``'s accumulators; returns the
+    number of clipped samples."""
+    K = outs.shape[0]
+    H = outs.shape[1] // wc
+    G = gslots.shape[0]
+    r0 = t * th
+    seglen = (min(H, r0 + th) - r0) * wc
+    n_clip = 0
+    for cs in range(0, seglen, _BCHUNK):
+        m = min(_BCHUNK, seglen - cs)
+        off = r0 * wc + cs
+        for j in range(K):
+            c = acc[j]
+            for i in range(m):
+                c[i] = 0.0
+        for g in range(G):
+            s = gslots[g]
+            a = (ring[s[0], off:off + m], ring[s[1], off:off + m], ring[s[2], off:off + m],
+                 ring[s[3], off:off + m], ring[s[4], off:off + m], ring[s[5], off:off + m],
+                 ring[s[6], off:off + m], ring[s[7], off:off + m])
+            w = gw[g]
+            q = glo[g]
+            left = ghi[g] - q + 1
+            while left >= 5:
+                _group5(a, w, q, m, acc[q, :m], acc[q + 1, :m], acc[q + 2, :m], acc[q + 3, :m], acc[q + 4, :m])
+                q += 5
+                left -= 5
+            if left == 4:
+                _group4(a, w, q, m, acc[q, :m], acc[q + 1, :m], acc[q + 2, :m], acc[q + 3, :m])
+            elif left == 3:
+                _group3(a, w, q, m, acc[q, :m], acc[q + 1, :m], acc[q + 2, :m])
+            elif left == 2:
+                _group2(a, w, q, m, acc[q, :m], acc[q + 1, :m])
+            elif left == 1:
+                _group1(a, w, q, m, acc[q, :m])
+        for j in range(K):
+            n_clip += _store(acc[j, :m], outs[j, off:off + m], m, quantise, top)
+    return n_clip
 
 
 @njit(cache=True, nogil=True, parallel=True)
-def _gather_batch(ring, gslots, gw, glo, ghi, outs, scratch, wc, th, clipped, quantise, top):
-    """:func:`gather_batch` on its plan (full-width bands of ``th`` rows, in parallel)."""
-    K = outs.shape[0]
-    N = outs.shape[1]
-    H = N // wc
-    G = gslots.shape[0]
-    for t in prange((H + th - 1) // th):
-        r0 = t * th
-        seglen = (min(H, r0 + th) - r0) * wc
-        acc = scratch[t]  # this band's own accumulators
-        n_clip = 0
-        for cs in range(0, seglen, _BCHUNK):
-            m = min(_BCHUNK, seglen - cs)
-            off = r0 * wc + cs
-            for j in range(K):
-                a = acc[j]
-                for i in range(m):
-                    a[i] = 0.0
-            for g in range(G):
-                a0 = ring[gslots[g, 0], off:off + m]
-                a1 = ring[gslots[g, 1], off:off + m]
-                a2 = ring[gslots[g, 2], off:off + m]
-                a3 = ring[gslots[g, 3], off:off + m]
-                w = gw[g]
-                q = glo[g]
-                left = ghi[g] - q + 1
-                while left >= 4:
-                    _block4(a0, a1, a2, a3, w, q, m, acc[q, :m], acc[q + 1, :m], acc[q + 2, :m], acc[q + 3, :m])
-                    q += 4
-                    left -= 4
-                if left >= 2:
-                    _block2(a0, a1, a2, a3, w, q, m, acc[q, :m], acc[q + 1, :m])
-                    q += 2
-                    left -= 2
-                if left == 1:
-                    _block1(a0, a1, a2, a3, w, q, m, acc[q, :m])
-            for j in range(K):
-                n_clip += _store(acc[j, :m], outs[j, off:off + m], m, quantise, top)
-        clipped[t] = n_clip
+def _gather_batch(ring, gslots, gw, glo, ghi, outs, scratch, wc, th, clipped, claimed, quantise, top):
+    """:func:`gather_batch` on its plan: ``scratch.shape[0]`` workers (one per thread) share the bands
+    dynamically. Numba's OpenMP loops split the iterations statically, so when the reading thread took a
+    core for a moment (its bookkeeping, ~1 ms per batch of eight outputs at 1 MPixel), that core's half of
+    the bands waited and the other thread idled: the batch took as long as the kernel plus all of the
+    reader's CPU. Here worker i starts at band i * bands / workers and goes on round the ring of bands,
+    skipping those already ``claimed``, so a worker that finishes its share takes over what a delayed one has
+    not reached. Two workers may claim the same band at the same moment (no atomics in Numba): both then
+    compute it, each in its own accumulators, and write the same values, so that costs time, never
+    correctness (claims are plain byte stores, seen by the other core within nanoseconds)."""
+    nb = claimed.shape[0]
+    W = scratch.shape[0]
+    for i in prange(W):
+        acc = scratch[i]
+        first = i * nb // W
+        for k in range(nb):
+            t = first + k
+            if t >= nb:
+                t -= nb
+            if claimed[t]:
+                continue
+            claimed[t] = 1
+            clipped[t] = _batch_band(t, ring, gslots, gw, glo, ghi, outs, acc, wc, th, quantise, top)
 
 
-def batch_plan(slots: list[np.ndarray], w: list[np.ndarray], dtype) -> tuple[np.ndarray, ...]:
-    """The union of K outputs' taps as groups of four frames: ``gslots`` (G, 4) ring rows (in time order, the
-    last group padded with zero-weight repeats), ``gw`` (G, 4, K + 3) each frame's weight in each output (three
-    columns of zero padding so a block of four may start at any output), ``glo``/``ghi`` (G,) the first and last
-    output a group's frames belong to. Each output's taps are a time-ordered run, and K consecutive outputs'
-    runs overlap in order, so first appearance is time order."""
+def batch_plan(slots: list[np.ndarray], seqs: list[np.ndarray], w: list[np.ndarray], dtype) -> tuple[np.ndarray, ...]:
+    """The union of K outputs' taps as groups of eight frames fixed by sequence number (frames 8g..8g+7 of the
+    stream: group g), in time order: ``gslots`` (G, 8) the ring rows of each group's frames (a frame of the
+    group that no output here reads stands in for each one missing, with weight 0), ``gw`` (G, 8, K) each
+    frame's weight in each output, ``glo``/``ghi`` (G,) the first and last output a group's frames belong to.
+    ``slots``/``seqs``/``w``: per output, its taps' ring rows, sequence numbers and weights."""
     K = len(slots)
-    col: dict[int, int] = {}
-    order: list[int] = []
-    for s in slots:
-        for x in s.tolist():
-            if x not in col:
-                col[x] = len(order)
-                order.append(x)
-    F = len(order)
-    G = (F + 3) // 4
-    W = np.zeros((4 * G, K + 3), dtype)
-    for j, (s, wj) in enumerate(zip(slots, w, strict=True)):
-        W[[col[x] for x in s.tolist()], j] = wj
-    gslots = np.array(order + [order[0]] * (4 * G - F), np.int64).reshape(G, 4)
-    gw = W.reshape(G, 4, K + 3)
-    touched = gw.any(axis=1)  # (G, K + 3)
+    sq = np.concatenate([np.asarray(x, np.int64) for x in seqs])
+    sl = np.concatenate([np.asarray(x, np.int64) for x in slots])
+    out = np.repeat(np.arange(K), [len(x) for x in seqs])
+    groups, gi = np.unique(sq // _GROUP, return_inverse=True)
+    G = groups.size
+    pos = sq % _GROUP
+    gslots = np.empty((G, _GROUP), np.int64)
+    gslots[gi, :] = sl[:, None]  # every position first holds some frame of its group (the last one written)...
+    gslots[gi, pos] = sl  # ...then each present frame its own
+    gw = np.zeros((G, _GROUP, K), dtype)
+    gw[gi, pos, out] = np.concatenate([np.asarray(x, dtype) for x in w])
+    touched = gw.any(axis=1)  # (G, K)
     glo = touched.argmax(axis=1).astype(np.int64)
-    ghi = (K + 2 - touched[:, ::-1].argmax(axis=1)).astype(np.int64)
-    return gslots, np.ascontiguousarray(gw), glo, ghi
+    ghi = np.where(touched.any(axis=1), K - 1 - touched[:, ::-1].argmax(axis=1), glo - 1).astype(np.int64)
+    return gslots, gw, glo, ghi
 
 
-def gather_batch(ring, slots, w, outs, scratch, wc, th, clipped, quantise, top):
-    """K <= 4 output frames in one pass: ``outs[j] = sum_k w[j][k] * ring[slots[j][k]]`` per sample.
+def gather_batch(ring, slots, seqs, w, outs, scratch, wc, th, clipped, quantise, top):
+    """K output frames in one pass (K <= 8 in the stream): ``outs[j] = sum_k w[j][k] * ring[slots[j][k]]`` per
+    sample, each output bit for bit the same whatever others are computed with it (groups fixed by ``seqs``).
 
-    ring (S, N) input samples; slots / w: per output, its taps' ring rows (int64, time order) and normalised
-    weights (float32 or float64: the accumulator type); outs (K, N) the outputs (uint8/uint16/float32);
-    scratch (bands, >= K, _BCHUNK) accumulators of w's type; wc samples per row; th rows per band (the bands run
-    in parallel); clipped (bands,) int64 receives each band's count of clipped samples over all K outputs;
-    quantise: round half up and clip to [0, top]. No LUT and no static tiles (those streams go through
-    :func:`gather`). Each output's float32 error bound is :func:`gather`'s (docs/PREFILTER.md): a term passes two
-    additions inside its group of four and one accumulator addition per later group, and an output's n taps
-    span at most ceil(n/4) + 1 groups. Reference: :func:`tvtools.prefilter.reference.gather_batch`.
+    ring (S, N) input samples; slots / seqs / w: per output, its taps' ring rows (int64), the frames' sequence
+    numbers in the stream (int64, consecutive frames consecutive numbers) and normalised weights (float32 or
+    float64: the accumulator type); outs (K, N) the outputs (uint8/uint16/float32); scratch (workers, >= K,
+    _BCHUNK) accumulators of w's type, one set per worker (give it the Numba thread count); wc samples per
+    row; th rows per band (the workers share the bands); clipped (bands,) int64 receives each band's count of
+    clipped samples over all K outputs; quantise: round half up
+    and clip to [0, top]. No LUT and no static tiles (those streams go through :func:`gather`). Float32 error
+    bound (docs/PREFILTER.md, section 4): a term passes its weight's rounding, at most eight roundings in its
+    group's chain and one accumulator addition per later group, and an output's n taps (contiguous in time)
+    span at most ceil(n/8) + 1 groups, so |error| <= gamma_(ceil(n/8) + 9) * sum_k |w_k x_k| (taps with gaps
+    between them: gamma_(groups + 8)). Reference: :func:`tvtools.prefilter.reference.gather_batch`.
     """
     dtype = scratch.dtype
-    gslots, gw, glo, ghi = batch_plan(slots, [np.asarray(x, dtype) for x in w], dtype)
-    _gather_batch(ring, gslots, gw, glo, ghi, outs, scratch, wc, th, clipped, quantise, dtype.type(top))
+    gslots, gw, glo, ghi = batch_plan(slots, seqs, w, dtype)
+    claimed = np.zeros(clipped.shape[0], np.uint8)
+    _gather_batch(ring, gslots, gw, glo, ghi, outs, scratch, wc, th, clipped, claimed, quantise, dtype.type(top))

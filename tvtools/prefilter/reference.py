@@ -28,8 +28,8 @@ def store(acc: np.ndarray, out: np.ndarray, quantise: bool, top: float) -> int:
     return clipped
 
 
-def gather(ring, slots, w, out, acc, wc, th, tw, dyn, prev, clipped, lut, quantise, top):
-    """numpy twin of :func:`numba_kernels.gather` (float64 accumulation; ``acc`` unused)."""
+def gather(ring, slots, seqs, w, out, acc, wc, th, tw, dyn, prev, clipped, lut, quantise, top):
+    """numpy twin of :func:`numba_kernels.gather` (float64 accumulation; ``seqs`` and ``acc`` unused)."""
     H = out.shape[0] // wc
     tot = np.zeros(out.shape[0], np.float64)
     w64 = np.asarray(w, np.float64)
@@ -65,8 +65,9 @@ def demosaic(raw, colour, out):
     out[...] = demosaic_bilinear(raw, pattern)
 
 
-def gather_batch(ring, slots, w, outs, scratch, wc, th, clipped, quantise, top):
-    """numpy twin of :func:`numba_kernels.gather_batch`: each output on its own, in float64."""
+def gather_batch(ring, slots, seqs, w, outs, scratch, wc, th, clipped, quantise, top):
+    """numpy twin of :func:`numba_kernels.gather_batch`: each output on its own, in float64 (``seqs`` only
+    fixes the kernel's grouping, not the value)."""
     clipped[...] = 0
     for j, (s, wj) in enumerate(zip(slots, w, strict=True)):
         tot = np.zeros(outs.shape[1], np.float64)

@@ -26,7 +26,9 @@ whatever the stream's length.
 from __future__ import annotations
 
 import math
+import threading
 import time
+import weakref
 from collections import OrderedDict, deque
 from dataclasses import dataclass, field
 from typing import Any
@@ -45,6 +47,7 @@ ENGINES = ("numba", "numpy")
 _BAYER_COLOUR = {"R": 0, "G": 1, "B": 2}
 _MAX_JOBS = 2  # asynchronous, one output at a time: outputs in flight before push waits for the oldest
 _BATCH_RING_BYTES = 512 << 20  # batching outputs makes the ring hold more frames: not beyond this
+MAX_BATCH = 8  # outputs per batch, at most (and the default; docs/PREFILTER.md, "Batches")
 
 
 @dataclass
@@ -69,9 +72,78 @@ class _Job:
     slots: np.ndarray
     wts: np.ndarray
     dyn: np.ndarray
-    taken: bool = False  # the worker has taken it (possibly into an earlier output's batch)
+    seqs: np.ndarray
+    seq: int = 0  # submission order
+    threads: int = 0  # the submitting thread's Numba thread count
+    done: bool = False  # set by the worker (under its lock) after data or error
     data: np.ndarray | None = None
     error: BaseException | None = None
+
+
+class _Worker:
+    """The asynchronous mode's worker thread: it takes the queued outputs in order, up to ``batch`` at a time,
+    runs ``compute(group)`` on them (which sets each job's data, or its error) and marks them done.
+
+    Not concurrent.futures: a future, a work item and a wake-up per output, and one worker pass per output even
+    where an earlier batch had already taken it, cost the reading thread about 10 us of CPU per input frame at
+    500 -> 60 Hz (20 against 10 for the synchronous bookkeeping, measured with the kernel stubbed out), and on
+    two cores that CPU comes straight out of the kernel's two threads. Here a submission is a lock and a
+    notify, and the worker wakes once per batch."""
+
+    def __init__(self, compute: weakref.WeakMethod, batch: int = 1):
+        self._compute = compute  # weak: a Prefilter dropped unfinished is collected, and its finalizer stops us
+        self.batch = batch
+        self._cv = threading.Condition()
+        self._waiting: deque[_Job] = deque()  # submitted, not yet taken
+        self._stop = False
+        self._thread: threading.Thread | None = None
+
+    def submit(self, job: _Job) -> None:
+        with self._cv:
+            self._waiting.append(job)
+            self._cv.notify()
+        if self._thread is None:
+            self._thread = threading.Thread(target=self._run, name="tv-prefilter", daemon=True)
+            self._thread.start()
+
+    def wait(self, job: _Job) -> None:
+        """Block until ``job`` is done."""
+        if not job.done:
+            with self._cv:
+                while not job.done:
+                    self._cv.wait()
+
+    def _run(self) -> None:
+        while True:
+            with self._cv:
+                while not self._waiting and not self._stop:
+                    self._cv.wait()
+                if self._stop:
+                    return
+                group = [self._waiting.popleft() for _ in range(min(self.batch, len(self._waiting)))]
+            compute = self._compute()
+            try:
+                if compute is not None:
+                    compute(group)
+            except BaseException as e:  # re-raised in the caller's thread, at this output
+                group[0].error = e
+            del compute
+            with self._cv:
+                for j in group:
+                    j.done = True
+                self._cv.notify_all()
+
+    def close(self) -> None:
+        """Stop the thread after the group it is computing; outputs not yet taken are discarded (done, with
+        no data)."""
+        with self._cv:
+            self._stop = True
+            for j in self._waiting:
+                j.done = True
+            self._waiting.clear()
+            self._cv.notify_all()
+        if self._thread is not None and self._thread is not threading.current_thread():
+            self._thread.join()
 
 
 @dataclass
@@ -184,13 +256,14 @@ class Prefilter:
     batch : int
         Asynchronous mode: when outputs queue up for the worker (the input
         comes faster than one output at a time is computed), compute up to
-        this many of them in one pass (:func:`numba_kernels.gather_batch`:
-        each input frame is read and converted once for all the queued
-        outputs it belongs to, instead of once per output). Outputs never
-        wait for a batch to fill: a live camera slower than the worker gets
-        each output alone, as soon as its taps are in. 1: one at a time. Not
-        used when integer input is blended in linear light (a LUT) or with static tiles, and
-        lowered when the larger ring it needs would pass 512 MiB.
+        this many of them (1 to 8, default 8) in one pass
+        (:func:`numba_kernels.gather_batch`: each input frame is read and
+        converted once for all the queued outputs it belongs to, instead of
+        once per output). Outputs never wait for a batch to fill: a live
+        camera slower than the worker gets each output alone, as soon as its
+        taps are in. 1: one at a time. Not used when integer input is blended
+        in linear light (a LUT) or with static tiles, and lowered when the
+        larger ring it needs would pass 512 MiB.
     """
 
     def __init__(self, header: StreamHeader, rate: float, kernel: str | Kernel = "mitchell", *,
@@ -199,15 +272,15 @@ class Prefilter:
                  static_tol: float | str | None = None, edges: str = "drop", linearize: str = "auto",
                  black_frame: np.ndarray | None = None, demosaic: bool = False, engine: str = "numba",
                  tile: tuple[int, int] = (16, 256), band_rows: int = 64, min_coverage: float = 0.05,
-                 asynchronous: bool = False, sink=None, batch: int = 4):
+                 asynchronous: bool = False, sink=None, batch: int = MAX_BATCH):
         if not (isinstance(rate, (int, float)) and math.isfinite(rate) and rate > 0):
             raise UserError(f"the output rate must be a positive number of frames/s, got {rate!r}")
         for name, v, allowed in (("edges", edges, EDGES), ("accumulate", accumulate, ACCUMULATE),
                                  ("linearize", linearize, LINEARIZE), ("engine", engine, ENGINES)):
             if v not in allowed:
                 raise UserError(f"{name} must be one of {', '.join(allowed)}, got {v!r}")
-        if not (isinstance(batch, int) and 1 <= batch <= 4):
-            raise UserError(f"batch must be an integer from 1 to 4, got {batch!r}")
+        if not (isinstance(batch, int) and 1 <= batch <= MAX_BATCH):
+            raise UserError(f"batch must be an integer from 1 to {MAX_BATCH}, got {batch!r}")
         if not (0 <= drop_taps < 1):
             raise UserError(f"drop_taps must be in [0, 1), got {drop_taps!r}")
         self.in_header = header
@@ -292,7 +365,10 @@ class Prefilter:
         self.ntiles = ((h.height + self.th - 1) // self.th) * ((self.wc + self.tw - 1) // self.tw)
         self._dyn_all = np.ones(self.ntiles, np.bool_)
         self._clipped = np.zeros(self.ntiles, np.int64)
-        self._acc = np.empty(self.N, self.acc_dtype) if engine == "numba" else np.empty(0, self.acc_dtype)
+        # every output through gather_batch (alone or with others, the same values), except a LUT or static
+        # tiles: those go through gather, one at a time
+        self._grouped = self.lut.shape[0] == 0 and not self.static
+        self._acc = np.empty(self.N if engine == "numba" and not self._grouped else 0, self.acc_dtype)
         self._prev = np.zeros(self.N if self.static else 1, self.base_dtype)
         # -- state
         self._ring = None
@@ -307,28 +383,27 @@ class Prefilter:
         self.stats = Stats()
         self.last_taps: list[tuple[int, float]] = []
         self._nk = None
-        self._executor = None
+        self._worker = None
         if asynchronous and not self.static:
-            from concurrent.futures import ThreadPoolExecutor
-
-            self._executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix="tv-prefilter")
-        self._jobs: deque = deque()
-        self._waiting: deque[_Job] = deque()  # submitted, not yet taken by the worker (worker pops, caller appends)
+            self._worker = _Worker(weakref.WeakMethod(self._work))
+            weakref.finalize(self, self._worker.close)  # dropped without finish() or close(): the thread stops
+        self._jobs: deque[_Job] = deque()  # submitted, not yet collected, in order
         self.batch = 1
         self._max_jobs = _MAX_JOBS
-        if self._executor is not None and self.lut.shape[0] == 0:
+        if self._worker is not None and self.lut.shape[0] == 0:
             self.batch = batch
             frame_bytes = self.N * np.dtype(header.np_dtype).itemsize
             while self.batch > 1 and self._slots_for(2 * self.batch) * frame_bytes > _BATCH_RING_BYTES:
                 self.batch -= 1
             if self.batch > 1:
                 self._max_jobs = 2 * self.batch  # a batch being computed while the reader queues the next
+            self._worker.batch = self.batch
         self._batch_buf: np.ndarray | None = None
         self._scratch: np.ndarray | None = None
         self._clipped_b = np.zeros((header.height + self.th - 1) // self.th, np.int64)
         self._job_seq = 0
         self._done_seq = 0
-        self._deferred: list[tuple[int, int]] = []
+        self._deferred: deque[tuple[int, int]] = deque()  # (last job reading it, slot), in job order
         self._ready: list[Frame] = []
         self.sink = sink
         self._sink_failed = False
@@ -338,7 +413,7 @@ class Prefilter:
 
     # -- set-up -----------------------------------------------------------
     def _initial_slots(self) -> int:
-        return self._slots_for(self._max_jobs if self._executor is not None else 0)
+        return self._slots_for(self._max_jobs if self._worker is not None else 0)
 
     def _slots_for(self, jobs: int) -> int:
         """Ring slots for the kernel's support and, asynchronous, ``jobs`` outputs in flight."""
@@ -410,16 +485,17 @@ class Prefilter:
             return
         nk = self._kernels()
         row = np.zeros((1, self.wc), self.in_header.np_dtype)
-        tiles = (self.wc + self.tw - 1) // self.tw  # one row: one tile per tw samples
-        nk.gather(row, np.zeros(1, np.int64), np.ones(1, self.acc_dtype), np.empty(self.wc, self.base_dtype),
-                  np.empty(self.wc, self.acc_dtype), self.wc, self.th, self.tw, np.ones(tiles, np.bool_),
-                  np.zeros(self.wc if self.static else 1, self.base_dtype), np.zeros(tiles, np.int64), self.lut,
-                  self.quantise, float(self.top))
-        if self.batch > 1:
-            one = [np.zeros(1, np.int64)] * 2
-            nk.gather_batch(row, one, [np.ones(1, self.acc_dtype)] * 2, np.empty((2, self.wc), self.base_dtype),
-                            np.empty((1, 2, nk._BCHUNK), self.acc_dtype), self.wc, self.th, np.zeros(1, np.int64),
+        if self._grouped:
+            one = [np.zeros(1, np.int64)]
+            nk.gather_batch(row, one, one, [np.ones(1, self.acc_dtype)], np.empty((1, self.wc), self.base_dtype),
+                            np.empty((1, 1, nk._BCHUNK), self.acc_dtype), self.wc, self.th, np.zeros(1, np.int64),
                             self.quantise, float(self.top))
+            return
+        tiles = (self.wc + self.tw - 1) // self.tw  # one row: one tile per tw samples
+        nk.gather(row, np.zeros(1, np.int64), np.zeros(1, np.int64), np.ones(1, self.acc_dtype),
+                  np.empty(self.wc, self.base_dtype), np.empty(self.wc, self.acc_dtype), self.wc, self.th, self.tw,
+                  np.ones(tiles, np.bool_), np.zeros(self.wc if self.static else 1, self.base_dtype),
+                  np.zeros(tiles, np.int64), self.lut, self.quantise, float(self.top))
 
     def input_buffer(self) -> np.ndarray:
         """An array (the header's frame shape and type) to read the next
@@ -467,7 +543,7 @@ class Prefilter:
         self._held.append(e)
         self._last = e
         self.stats.inputs += 1
-        if self._executor is not None:
+        if self._worker is not None:
             self._collect()
             out.extend(self._ready)
             self._ready = []
@@ -560,18 +636,21 @@ class Prefilter:
 
     def _collect(self, block_one: bool = False) -> None:
         """Move finished outputs (in order) to ``_ready``; free the slots no in-flight output reads."""
-        while self._jobs and (block_one or self._jobs[0][1].done()):
-            seq, fut, meta = self._jobs.popleft()
-            data = fut.result()  # re-raises what the worker (or the sink) raised
-            if data is not None:
-                self._ready.append(Frame(data, meta))
-            self._done_seq = seq
+        while self._jobs and (block_one or self._jobs[0].done):
+            job = self._jobs[0]
+            if not job.done:  # (after close every job is done)
+                self._worker.wait(job)
+            self._jobs.popleft()
+            self._done_seq = job.seq
             block_one = False
-        if self._deferred:
-            keep = []
-            for s, slot in self._deferred:
-                (self._free.append(slot) if s <= self._done_seq else keep.append((s, slot)))
-            self._deferred = keep
+            if job.error is not None:
+                raise job.error  # what the worker (or the sink) raised
+            data, job.data = job.data, None
+            if data is not None:
+                self._ready.append(Frame(data, job.meta))
+        deferred = self._deferred  # in job order: free from the left (a rescan per push cost ~30 us a frame)
+        while deferred and deferred[0][0] <= self._done_seq:
+            self._free.append(deferred.popleft()[1])
 
     def _detect(self, e: _Entry) -> None:
         nk = self._kernels()
@@ -673,20 +752,22 @@ class Prefilter:
                          tags=tags)
         self.stats.outputs += 1
         args = self._prepare(kept, wk)
-        if self._executor is None:
-            return Frame(self._compute(*args), meta)
+        if self._worker is None:
+            return Frame(self._compute(*args) if not self._grouped else self._compute_batch([_Job(meta, *args)])[0],
+                         meta)
         self._job_seq += 1
-        job = _Job(meta, *args)
-        self._waiting.append(job)  # before submitting: the worker may take it into the batch it is forming
-        self._jobs.append((self._job_seq, self._executor.submit(self._job, self._threads(), job), meta))
+        job = _Job(meta, *args, seq=self._job_seq, threads=self._threads())
+        self._jobs.append(job)
+        self._worker.submit(job)
         if len(self._jobs) > self._max_jobs:
             self._collect(block_one=True)
         return None
 
     def _prepare(self, taps: list[_Entry], w: np.ndarray):
-        """The caller's half of an output: slots, weights, tiles to compute."""
+        """The caller's half of an output: slots, weights, tiles to compute, sequence numbers."""
         self._kernels()
         slots = np.fromiter((e.slot for e in taps), np.int64, len(taps))
+        seqs = np.fromiter((e.seq for e in taps), np.int64, len(taps))
         wts = w.astype(self.acc_dtype)
         if self.static:
             dyn = ~(self._last_change <= self._computed_first)
@@ -696,7 +777,7 @@ class Prefilter:
             dyn = self._dyn_all
             self.stats.tiles_computed += self.ntiles
         self.stats.tiles_total += self.ntiles
-        return slots, wts, dyn
+        return slots, wts, dyn, seqs
 
     def _threads(self) -> int:
         """The calling thread's Numba thread count (0: numpy engine)."""
@@ -706,23 +787,12 @@ class Prefilter:
 
         return numba.get_num_threads()
 
-    def _job(self, threads: int, job: _Job) -> np.ndarray | None:
-        """The worker's half of an output: compute it (with the outputs queued behind it, up to ``batch``,
-        unless an earlier batch took it already), then hand it to the sink (returning None) or back.
-        The executor has one thread and runs jobs in order, so ``job`` is the oldest one waiting."""
+    def _work(self, group: list[_Job]) -> None:
+        """The worker's half of a group of queued outputs (in order, up to ``batch``): compute them, then
+        hand each to the sink or leave its samples in the job."""
         c0 = time.thread_time()
         try:
-            if not job.taken:
-                group = []
-                while self._waiting and len(group) < self.batch:
-                    j = self._waiting.popleft()
-                    j.taken = True
-                    group.append(j)
-                self._compute_async(threads, group)
-            if job.error is not None:
-                raise job.error
-            data, job.data = job.data, None
-            return data
+            self._compute_async(group[0].threads, group)
         finally:
             self.stats.worker_cpu += time.thread_time() - c0
 
@@ -735,11 +805,12 @@ class Prefilter:
 
             if numba.get_num_threads() != threads:
                 numba.set_num_threads(threads)
-        if len(group) == 1:
-            datas = [self._compute(group[0].slots, group[0].wts, group[0].dyn)]
+        if not self._grouped:
+            datas = [self._compute(group[0].slots, group[0].wts, group[0].dyn, group[0].seqs)]
         else:
             datas = self._compute_batch(group)
-            self.stats.batched += len(group)
+            if len(group) > 1:
+                self.stats.batched += len(group)
         sink = self.sink
         for job, data in zip(group, datas, strict=True):
             if sink is None:
@@ -752,37 +823,40 @@ class Prefilter:
                     job.error = e
 
     def _compute_batch(self, group: list[_Job]) -> list[np.ndarray]:
-        """Several outputs' samples in one pass over their input frames (worker thread)."""
+        """One or several outputs' samples in one pass over their input frames (:func:`numba_kernels.gather_batch`,
+        the same values whichever outputs go together; the worker thread when asynchronous)."""
         nk = self._nk
         K = len(group)
-        if self._scratch is None:
-            self._scratch = np.empty((self._clipped_b.size, self.batch, nk._BCHUNK if self.engine == "numba" else 1),
+        workers = max(1, self._threads())  # one set of accumulators per Numba thread (they share the bands)
+        if self._scratch is None or self._scratch.shape[0] != workers:
+            self._scratch = np.empty((workers, self.batch, nk._BCHUNK if self.engine == "numba" else 1),
                                      self.acc_dtype)
-        if self.sink is not None and not self.post:
+        if self.sink is not None and self._worker is not None and not self.post:
             # the sink is done with each output when it returns, and the next batch starts after the last call
             if self._batch_buf is None:
                 self._batch_buf = np.empty((self.batch, self.N), self.base_dtype)
             outs = self._batch_buf[:K]
         else:
             outs = np.empty((K, self.N), self.base_dtype)
-        nk.gather_batch(self._ring_flat, [j.slots for j in group], [j.wts for j in group], outs, self._scratch,
-                        self.wc, self.th, self._clipped_b, self.quantise, float(self.top))
+        nk.gather_batch(self._ring_flat, [j.slots for j in group], [j.seqs for j in group], [j.wts for j in group],
+                        outs, self._scratch, self.wc, self.th, self._clipped_b, self.quantise, float(self.top))
         self.stats.clipped += int(self._clipped_b.sum())
         if not self.post:
             return [o.reshape(self.shape) for o in outs]
         return [self._postprocess(o.reshape(self.shape)) for o in outs]
 
-    def _compute(self, slots: np.ndarray, wts: np.ndarray, dyn: np.ndarray) -> np.ndarray:
-        """One output frame's samples (runs in the worker thread when asynchronous)."""
+    def _compute(self, slots: np.ndarray, wts: np.ndarray, dyn: np.ndarray, seqs: np.ndarray) -> np.ndarray:
+        """One output frame's samples through :func:`numba_kernels.gather` (a LUT or static tiles; runs in the
+        worker thread when asynchronous)."""
         nk = self._nk
-        if self.sink is not None and self._executor is not None and not self.post:
+        if self.sink is not None and self._worker is not None and not self.post:
             # the worker computes one output at a time and the sink is done with it when it returns
             if self._out_buf is None:
                 self._out_buf = np.empty(self.N, self.base_dtype)
             base = self._out_buf
         else:
             base = np.empty(self.N, self.base_dtype)
-        nk.gather(self._ring_flat, slots, wts, base, self._acc, self.wc, self.th, self.tw, dyn, self._prev,
+        nk.gather(self._ring_flat, slots, seqs, wts, base, self._acc, self.wc, self.th, self.tw, dyn, self._prev,
                   self._clipped, self.lut, self.quantise, float(self.top))
         if self.static:
             np.copyto(self._prev, base)
@@ -837,7 +911,7 @@ class Prefilter:
             self._next_k += 1
             if f is not None:
                 out.append(f)
-        if self._executor is not None:
+        if self._worker is not None:
             while self._jobs:
                 self._collect(block_one=True)
             out.extend(self._ready)
@@ -855,9 +929,9 @@ class Prefilter:
 
     def close(self) -> None:
         """Stop the worker thread (asynchronous mode); pending outputs are discarded."""
-        if self._executor is not None:
-            self._executor.shutdown(wait=True, cancel_futures=True)
-            self._executor = None
+        if self._worker is not None:
+            self._worker.close()
+            self._worker = None
 
     def run(self, frames) -> list[Frame]:
         """Filter an iterable of :class:`Frame` (or (data, meta) pairs) to the end; returns all outputs."""
