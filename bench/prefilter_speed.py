@@ -28,8 +28,10 @@ the last columns; the load average printed before and after):
   each in a fresh process (Numba fixes its vector width when it loads);
   synchronous (each output computed in ``push``, one at a time), and
   asynchronous as the CLI runs it (a worker thread, outputs to a sink) with
-  ``batch=4`` (queued outputs computed together: the default) and ``batch=1``.
-  tv-prefilter end to end also with ``--batch 1``.
+  ``batch=8`` (queued outputs computed together: the API's default),
+  ``batch=4`` and ``batch=1``; each API row the median of three runs in its
+  process. tv-prefilter end to end (default ``--batch 1``) also with
+  ``--batch 8``.
 * with 512-bit vectors (``tvtools.prefilter.vectors``, what tv-prefilter
   does by default on AVX-512 hosts) and, in the same run, without them
   (``TVTOOLS_WIDE_VECTORS=0``: the 256-bit build LLVM picks by default).
@@ -352,7 +354,9 @@ def main() -> None:
     on = wide_vectors()  # as tv-prefilter does: before numba loads (TVTOOLS_WIDE_VECTORS=0: 256-bit)
     if a.role == "api":
         opts = {} if a.async_batch is None else {"asynchronous": True, "batch": a.async_batch}
-        fps, cpu = bench_api(a.frames, w, h, a.zero_copy, threads=a.threads, **opts)
+        # the median of three runs (fresh streams, one process): this VM's speed drifts by up to 1.4x
+        runs = sorted(bench_api(a.frames, w, h, a.zero_copy, threads=a.threads, **opts) for _ in range(3))
+        fps, cpu = runs[1]
         return print(f"{fps:.1f} {cpu:.4f} {'wide' if on else 'narrow'}")
 
     check(a.plot)
@@ -371,7 +375,7 @@ def main() -> None:
         pipe, pipe_cpu = bench_raw_pipe(n_e2e, W, H)
         steady, steady_cpu, wall, wall_cpu = bench_prefilter_pipe(n_e2e, W, H)
         steady2, steady2_cpu, _, _ = bench_prefilter_pipe(n_e2e, W, H, ("--threads", "2"))
-        steady_b1, steady_b1_cpu, _, _ = bench_prefilter_pipe(n_e2e, W, H, ("--batch", "1"))
+        steady_b8, steady_b8_cpu, _, _ = bench_prefilter_pipe(n_e2e, W, H, ("--batch", "8"))
         steady_n, steady_n_cpu, _, _ = bench_prefilter_pipe(n_e2e, W, H, wide=False)
         ffr, fouts = bench_ffmpeg(nf if W > 300 else 4 * nf, W, H)
         api_copy, api_copy_cpu = bench_api_child(n_e2e, W, H, zero_copy=False)
@@ -379,15 +383,16 @@ def main() -> None:
         api_zero2, api_zero2_cpu = bench_api_child(n_e2e, W, H, zero_copy=True, threads=2)
         api_zero_n, api_zero_n_cpu = bench_api_child(n_e2e, W, H, zero_copy=True, wide=False)
         api_zero2_n, api_zero2_n_cpu = bench_api_child(n_e2e, W, H, zero_copy=True, threads=2, wide=False)
-        api_b4, api_b4_cpu = bench_api_child(n_e2e, W, H, zero_copy=True, batch=4)
+        api_b8, api_b8_cpu = bench_api_child(n_e2e, W, H, zero_copy=True, batch=8)
         api_b1, api_b1_cpu = bench_api_child(n_e2e, W, H, zero_copy=True, batch=1)
+        api_b8t2, api_b8t2_cpu = bench_api_child(n_e2e, W, H, zero_copy=True, threads=2, batch=8)
         api_b4t2, api_b4t2_cpu = bench_api_child(n_e2e, W, H, zero_copy=True, threads=2, batch=4)
         STAGE_REF[size] = (pipe_cpu, api_zero_cpu)
         rows = [("raw pipe (1 MiB), os.write -> readinto", pipe, pipe_cpu),
                 ("tv-prefilter end to end (steady state)", steady, steady_cpu),
                 ("tv-prefilter end to end (wall, with start-up)", wall, wall_cpu),
                 ("tv-prefilter end to end, --threads 2", steady2, steady2_cpu),
-                ("tv-prefilter end to end, --batch 1", steady_b1, steady_b1_cpu),
+                ("tv-prefilter end to end, --batch 8", steady_b8, steady_b8_cpu),
                 ("tv-prefilter end to end, 256-bit vectors", steady_n, steady_n_cpu),
                 (f"ffmpeg tmix=frames=33 + fps=60 ({fouts} out)", ffr, float("nan")),
                 ("Prefilter.push, frames copied in (1 thread)", api_copy, api_copy_cpu),
@@ -395,8 +400,9 @@ def main() -> None:
                 ("Prefilter.push, in the ring, 2 Numba threads", api_zero2, api_zero2_cpu),
                 ("Prefilter.push, in the ring, 1 thread, 256-bit", api_zero_n, api_zero_n_cpu),
                 ("Prefilter.push, in the ring, 2 threads, 256-bit", api_zero2_n, api_zero2_n_cpu),
-                ("Prefilter.push, in the ring, async batch 4 (1 thr)", api_b4, api_b4_cpu),
+                ("Prefilter.push, in the ring, async batch 8 (1 thr)", api_b8, api_b8_cpu),
                 ("Prefilter.push, in the ring, async batch 1 (1 thr)", api_b1, api_b1_cpu),
+                ("Prefilter.push, in the ring, async batch 8, 2 thr", api_b8t2, api_b8t2_cpu),
                 ("Prefilter.push, in the ring, async batch 4, 2 thr", api_b4t2, api_b4t2_cpu)]
         for name, v, cpu in rows:
             print(f"{size:10} {name:48} {v:10.0f} {cpu:10.3f} {100 * v / pipe:7.0f}% {v / ffr:9.1f}x")

@@ -1062,3 +1062,28 @@ def test_wide_vectors_never_override_the_user_or_a_loaded_numba(monkeypatch):
     monkeypatch.setenv("NUMBA_CPU_FEATURES", "+avx2,-prefer-256-bit")
     monkeypatch.delenv("TVTOOLS_WIDE_VECTORS")
     assert wide_vectors() is True  # already asked for by the user
+
+
+def test_a_dropped_asynchronous_stream_stops_its_worker_thread():
+    """A Prefilter left without finish() or close() is collected (its worker holds it weakly) and its
+    finalizer stops the worker thread, even with outputs in flight when it is dropped."""
+    import gc
+    import threading
+    import time as _time
+    import weakref
+
+    header = StreamHeader(width=16, height=8, dtype="uint8", fps=500.0)
+    before = set(threading.enumerate())
+    pf = Prefilter(header, 60.0, "mitchell", asynchronous=True)
+    pf.warm_up()
+    for i in range(60):
+        pf.push(np.zeros((8, 16), np.uint8), FrameMeta.regular(i, 500.0))
+    workers = [t for t in threading.enumerate() if t not in before]
+    assert len(workers) == 1 and workers[0].name == "tv-prefilter"
+    ref = weakref.ref(pf)
+    del pf
+    deadline = _time.monotonic() + 20
+    while (ref() is not None or workers[0].is_alive()) and _time.monotonic() < deadline:
+        gc.collect()
+        _time.sleep(0.01)
+    assert ref() is None and not workers[0].is_alive()

@@ -314,3 +314,14 @@ def test_example_pipeline_runs_on_small_input(tmp_path):
         assert len(metas) >= 2 and h.fps == 60
     assert (tmp_path / "ex" / "mitchell.mp4").stat().st_size > 0
     assert "1.73205" in (tmp_path / "ex" / "optimal_linear.kernel.txt").read_text()
+
+
+def test_cli_batch_limits_are_the_librarys():
+    """The CLI keeps its own copy of the batch limit (so --help never imports numpy): it must be the library's,
+    and --batch above it is refused as a user error."""
+    from tvtools.prefilter import cli, stream
+
+    assert cli.MAX_BATCH == stream.MAX_BATCH and 1 <= cli.DEFAULT_BATCH <= stream.MAX_BATCH
+    r = subprocess.run([sys.executable, "-m", "tvtools.prefilter.cli", "--rate", "60", "--batch",
+                        str(stream.MAX_BATCH + 1), "-i", "-"], input=b"", capture_output=True)
+    assert r.returncode == 2 and b"--batch" in r.stderr and b"Traceback" not in r.stderr

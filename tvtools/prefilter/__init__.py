@@ -75,7 +75,10 @@ def prefilter(frames: np.ndarray, rate: float, kernel: str | Kernel = "mitchell"
     header : StreamHeader, optional
         Stream header (default: one describing ``frames``, linear).
     **options
-        Passed to :class:`Prefilter` (``phase``, ``dtype``, ``edges``...).
+        Passed to :class:`Prefilter` (``phase``, ``dtype``, ``edges``...);
+        ``asynchronous`` defaults to True here (outputs computed in batches
+        in a worker thread while the clip is fed in; the values are the same
+        either way).
 
     Returns
     -------
@@ -101,6 +104,7 @@ def prefilter(frames: np.ndarray, rate: float, kernel: str | Kernel = "mitchell"
         raise ValueError("one metadata entry per frame")
     if header is None:
         header = StreamHeader.for_array(frames[0], fps=fps)
+    options.setdefault("asynchronous", True)  # the clip is in memory: outputs computed in batches meanwhile
     pf = Prefilter(header, rate, kernel, **options)
     outs = pf.run(zip(frames, metas, strict=True))
     if not outs:

@@ -84,11 +84,12 @@ class _Worker:
     """The asynchronous mode's worker thread: it takes the queued outputs in order, up to ``batch`` at a time,
     runs ``compute(group)`` on them (which sets each job's data, or its error) and marks them done.
 
-    Not concurrent.futures: a future, a work item and a wake-up per output, and one worker pass per output even
-    where an earlier batch had already taken it, cost the reading thread about 10 us of CPU per input frame at
-    500 -> 60 Hz (20 against 10 for the synchronous bookkeeping, measured with the kernel stubbed out), and on
-    two cores that CPU comes straight out of the kernel's two threads. Here a submission is a lock and a
-    notify, and the worker wakes once per batch."""
+    Not concurrent.futures, which needed a future and a work item per output and ran one worker pass per output
+    even where an earlier batch had taken it: here a submission is a lock and a notify, and the worker wakes
+    once per batch. (No speed-up could be measured from that alone: with the kernel stubbed out the reading
+    thread spent 15-22 us of CPU per input frame either way, against 10-11 synchronous.) It also ends with its
+    Prefilter: it holds it weakly, so one dropped without finish() or close() is collected and its finalizer
+    stops the thread, where the executor's thread lived on, holding the ring."""
 
     def __init__(self, compute: weakref.WeakMethod, batch: int = 1):
         self._compute = compute  # weak: a Prefilter dropped unfinished is collected, and its finalizer stops us
