@@ -453,28 +453,60 @@ def _gather_batch(ring, gslots, gw, glo, ghi, outs, scratch, wc, th, clipped, cl
             clipped[t] = _batch_band(t, ring, gslots, gw, glo, ghi, outs, acc, wc, th, quantise, top)
 
 
+@njit(cache=True, nogil=True)
+def _plan(sl, sq, wt, oj, K):
+    """:func:`batch_plan` on the concatenated taps (ring rows ``sl``, sequence numbers ``sq``, weights ``wt``,
+    output ``oj`` of each): in Numba and without the GIL, because the worker thread computes it while the
+    reading thread runs Python (the numpy version took 0.35-0.9 ms a batch, waiting for the GIL)."""
+    n = sq.shape[0]
+    g0 = sq.min() // _GROUP
+    span = sq.max() // _GROUP - g0 + 1
+    idx = np.full(span, -1, np.int64)
+    for k in range(n):
+        idx[sq[k] // _GROUP - g0] = 0
+    G = 0
+    for g in range(span):
+        if idx[g] == 0:
+            idx[g] = G
+            G += 1
+    gslots = np.empty((G, _GROUP), np.int64)
+    gw = np.zeros((G, _GROUP, K), wt.dtype)
+    for k in range(n):  # every position first holds some frame of its group...
+        g = idx[sq[k] // _GROUP - g0]
+        for f in range(_GROUP):
+            gslots[g, f] = sl[k]
+    for k in range(n):  # ...then each present frame its own
+        g = idx[sq[k] // _GROUP - g0]
+        f = sq[k] % _GROUP
+        gslots[g, f] = sl[k]
+        gw[g, f, oj[k]] = wt[k]
+    glo = np.zeros(G, np.int64)
+    ghi = np.full(G, -1, np.int64)
+    for g in range(G):
+        lo, hi = K, -1
+        for f in range(_GROUP):
+            for j in range(K):
+                if gw[g, f, j] != 0:
+                    lo = min(lo, j)
+                    hi = max(hi, j)
+        if hi >= 0:
+            glo[g], ghi[g] = lo, hi
+    return gslots, gw, glo, ghi
+
+
 def batch_plan(slots: list[np.ndarray], seqs: list[np.ndarray], w: list[np.ndarray], dtype) -> tuple[np.ndarray, ...]:
     """The union of K outputs' taps as groups of eight frames fixed by sequence number (frames 8g..8g+7 of the
     stream: group g), in time order: ``gslots`` (G, 8) the ring rows of each group's frames (a frame of the
     group that no output here reads stands in for each one missing, with weight 0), ``gw`` (G, 8, K) each
-    frame's weight in each output, ``glo``/``ghi`` (G,) the first and last output a group's frames belong to.
-    ``slots``/``seqs``/``w``: per output, its taps' ring rows, sequence numbers and weights."""
+    frame's weight in each output, ``glo``/``ghi`` (G,) the first and last output a group's frames belong to
+    (``ghi < glo``: none). ``slots``/``seqs``/``w``: per output, its taps' ring rows, sequence numbers
+    (non-negative) and weights."""
     K = len(slots)
-    sq = np.concatenate([np.asarray(x, np.int64) for x in seqs])
     sl = np.concatenate([np.asarray(x, np.int64) for x in slots])
-    out = np.repeat(np.arange(K), [len(x) for x in seqs])
-    groups, gi = np.unique(sq // _GROUP, return_inverse=True)
-    G = groups.size
-    pos = sq % _GROUP
-    gslots = np.empty((G, _GROUP), np.int64)
-    gslots[gi, :] = sl[:, None]  # every position first holds some frame of its group (the last one written)...
-    gslots[gi, pos] = sl  # ...then each present frame its own
-    gw = np.zeros((G, _GROUP, K), dtype)
-    gw[gi, pos, out] = np.concatenate([np.asarray(x, dtype) for x in w])
-    touched = gw.any(axis=1)  # (G, K)
-    glo = touched.argmax(axis=1).astype(np.int64)
-    ghi = np.where(touched.any(axis=1), K - 1 - touched[:, ::-1].argmax(axis=1), glo - 1).astype(np.int64)
-    return gslots, gw, glo, ghi
+    sq = np.concatenate([np.asarray(x, np.int64) for x in seqs])
+    wt = np.concatenate([np.asarray(x, dtype) for x in w])
+    oj = np.repeat(np.arange(K, dtype=np.int64), [len(x) for x in seqs])
+    return _plan(sl, sq, wt, oj, K)
 
 
 def gather_batch(ring, slots, seqs, w, outs, scratch, wc, th, clipped, quantise, top):
