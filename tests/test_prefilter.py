@@ -995,6 +995,13 @@ for name, lut, quantise, dtype in (("q", np.zeros(0, np.float32), True, np.uint8
     nk.gather(d["ring"], d["slots"], d["seqs"], d["w"], o, np.empty(o.shape[0], np.float32), int(d["wc"]), 8,
               int(d["wc"]), d["dyn"], np.zeros(1, dtype), cl, lut, quantise, 255.0)
     outs[name], outs[name + "_clipped"] = o, cl
+cuts = [(0, 20), (5, 28), (10, 33)]
+ob = np.empty((3, d["ring"].shape[1]), np.uint8)
+cb = np.zeros(d["dyn"].shape[0], np.int64)
+nk.gather_batch(d["ring"], [d["slots"][a:b] for a, b in cuts], [d["seqs"][a:b] for a, b in cuts],
+                [d["w"][a:b] / d["w"][a:b].sum() for a, b in cuts], ob, np.empty((2, 3, nk._BCHUNK), np.float32),
+                int(d["wc"]), 8, cb, True, 255.0)
+outs["batch"], outs["batch_clipped"] = ob, cb
 np.savez(sys.argv[2], **outs)
 print("wide" if on else "narrow")
 """
@@ -1010,13 +1017,21 @@ def _gather_all(d):
         nk.gather(d["ring"], d["slots"], d["seqs"], d["w"], o, np.empty(o.shape[0], np.float32), int(d["wc"]), 8,
                   int(d["wc"]), d["dyn"], np.zeros(1, dtype), cl, lut, quantise, 255.0)
         outs[name], outs[name + "_clipped"] = o, cl
+    cuts = [(0, 20), (5, 28), (10, 33)]
+    ob = np.empty((3, d["ring"].shape[1]), np.uint8)
+    cb = np.zeros(d["dyn"].shape[0], np.int64)
+    nk.gather_batch(d["ring"], [d["slots"][a:b] for a, b in cuts], [d["seqs"][a:b] for a, b in cuts],
+                    [d["w"][a:b] / d["w"][a:b].sum() for a, b in cuts], ob, np.empty((2, 3, nk._BCHUNK), np.float32),
+                    int(d["wc"]), 8, cb, True, 255.0)
+    outs["batch"], outs["batch_clipped"] = ob, cb
     return outs
 
 
 def test_wide_vectors_give_bit_identical_outputs(tmp_path):
     """The 512-bit build (a fresh process asking for it before numba loads) computes exactly what this
     process's build computes, samples and clipped counts, on frames spanning several chunks, with 33 taps
-    (a remainder of 1), negative lobes and a LUT; skipped where the host has no AVX-512."""
+    (a remainder of 1), negative lobes and a LUT, one output at a time and three in one pass; skipped where
+    the host has no AVX-512."""
     import os
     import subprocess
     import sys

@@ -33,10 +33,10 @@ from tvtools.cli.progress import Progress
 from tvtools.frames.errors import UserError
 
 MAX_BATCH = 8  # tvtools.prefilter.stream.MAX_BATCH, not imported here: --help stays free of numpy (a test checks)
-# Frames from a pipe or a file: one output at a time. The reader's copy into the ring bounds the run, and a
-# small ring keeps the frames fresh from the pipe in cache for the kernel: end to end at 1 MPixel, 500 -> 60 Hz,
-# --batch 1 ran at a median 2,165 input frames/s against 1,755 for --batch 2 and 1,515-1,769 for --batch 8
-# (docs/BENCHMARKS.md). Batches pay where the frames are already in memory (the API's default, 8).
+# Frames from a pipe or a file: one output at a time. The reader's copy into the ring bounds the run, so batches
+# do not make it faster (end to end at 1 MPixel, 500 -> 60 Hz, six runs each: --batch 1 a median 1,968 input
+# frames/s, --batch 8 1,880; docs/PREFILTER.md, "Batches") and they need a ring almost three times as large
+# (195 MB against 69 MB). They pay where the frames are already in memory: the API's default is 8.
 DEFAULT_BATCH = 1
 
 EXAMPLES = """\b
@@ -260,7 +260,7 @@ def run_prefilter(o: Options) -> None:
 @click.option("--batch", type=click.IntRange(1, MAX_BATCH), default=DEFAULT_BATCH, show_default=True,
               help="When outputs queue up (input faster than they are computed one by one), compute up to N "
                    f"(at most {MAX_BATCH}) together, each input frame read once for all of them; 1: one at a time "
-                   "(the fastest from a pipe).")
+                   "(from a pipe as fast, with a smaller ring).")
 @click.option("--print-kernel", is_flag=True, help="Print the kernel as text (u in output periods, m(u)) and exit.")
 @click.option("--list-kernels", is_flag=True, help="List the kernels and displays and exit.")
 @common_options
