@@ -55,7 +55,7 @@ _GROUP = 8  # frames per group (registers: 8 samples + up to 5 accumulators; the
 
 @njit(cache=True, nogil=True, inline="always")
 def _col8(w, j):
-    """The eight frames' weights in output column j of a group's (8, K + 4) weight block."""
+    """The eight frames' weights in output column j of a group's (8, K) weight block."""
     return (w[0, j], w[1, j], w[2, j], w[3, j], w[4, j], w[5, j], w[6, j], w[7, j])
 
 
