@@ -979,35 +979,9 @@ def test_doctest_example_of_the_package():
 
 # -- 512-bit vectors (tvtools.prefilter.vectors) ------------------------------
 
-_WIDE_SCRIPT = r"""
-import sys
-import numpy as np
-from tvtools.prefilter.vectors import wide_vectors
-on = wide_vectors()
-from tvtools.prefilter import numba_kernels as nk
-d = np.load(sys.argv[1])
-outs = {}
-for name, lut, quantise, dtype in (("q", np.zeros(0, np.float32), True, np.uint8),
-                                   ("f", np.zeros(0, np.float32), False, np.float32),
-                                   ("lut", d["lut"], True, np.uint8)):
-    o = np.empty(d["ring"].shape[1], dtype)
-    cl = np.zeros(d["dyn"].shape[0], np.int64)
-    nk.gather(d["ring"], d["slots"], d["seqs"], d["w"], o, np.empty(o.shape[0], np.float32), int(d["wc"]), 8,
-              int(d["wc"]), d["dyn"], np.zeros(1, dtype), cl, lut, quantise, 255.0)
-    outs[name], outs[name + "_clipped"] = o, cl
-cuts = [(0, 20), (5, 28), (10, 33)]
-ob = np.empty((3, d["ring"].shape[1]), np.uint8)
-cb = np.zeros(d["dyn"].shape[0], np.int64)
-nk.gather_batch(d["ring"], [d["slots"][a:b] for a, b in cuts], [d["seqs"][a:b] for a, b in cuts],
-                [d["w"][a:b] / d["w"][a:b].sum() for a, b in cuts], ob, np.empty((2, 3, nk._BCHUNK), np.float32),
-                int(d["wc"]), 8, cb, True, 255.0)
-outs["batch"], outs["batch_clipped"] = ob, cb
-np.savez(sys.argv[2], **outs)
-print("wide" if on else "narrow")
-"""
-
-
-def _gather_all(d):
+# What both builds compute, as source: run here, and in a fresh process that asks for 512-bit vectors first.
+_GATHER_ALL = r"""
+def _gather_all(d, nk):
     outs = {}
     for name, lut, quantise, dtype in (("q", np.zeros(0, np.float32), True, np.uint8),
                                        ("f", np.zeros(0, np.float32), False, np.float32),
@@ -1025,6 +999,19 @@ def _gather_all(d):
                     int(d["wc"]), 8, cb, True, 255.0)
     outs["batch"], outs["batch_clipped"] = ob, cb
     return outs
+"""
+exec(_GATHER_ALL)
+
+_WIDE_SCRIPT = r"""
+import sys
+import numpy as np
+from tvtools.prefilter.vectors import wide_vectors
+on = wide_vectors()
+from tvtools.prefilter import numba_kernels as nk
+""" + _GATHER_ALL + r"""
+np.savez(sys.argv[2], **_gather_all(np.load(sys.argv[1]), nk))
+print("wide" if on else "narrow")
+"""
 
 
 def test_wide_vectors_give_bit_identical_outputs(tmp_path):
@@ -1056,7 +1043,7 @@ def test_wide_vectors_give_bit_identical_outputs(tmp_path):
     if r.stdout.strip() != "wide":
         pytest.skip("no AVX-512 on this host")
     got = np.load(tmp_path / "out.npz")
-    here = _gather_all(d)
+    here = _gather_all(d, nk)  # noqa: F821 (defined by exec above)
     for k, v in here.items():
         np.testing.assert_array_equal(got[k], v, err_msg=k)
     assert here["q_clipped"].sum() > 0  # the negative lobe clips: the counts are compared, not vacuous

@@ -74,6 +74,9 @@ def _dot8(v, x, zero):
              + v[5] * x[5]) + v[6] * x[6]) + v[7] * x[7]
 
 
+# One function per block size, written out: each keeps its accumulators' weights in locals hoisted out of the
+# sample loop (indexing w[f, q + j] inside the loop instead measured 3.6x slower: the loop did not vectorise),
+# and Numba has no way to unroll a loop over a variable number of accumulators.
 @njit(cache=True, nogil=True, fastmath={"contract"})
 def _group5(a, w, q, n, c0, c1, c2, c3, c4):
     """c{j}[0:n] += sum_f w[f, q + j] * a[f][0:n] over the group's eight frames f, for outputs q..q+4."""
