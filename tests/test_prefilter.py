@@ -519,6 +519,15 @@ def test_time_order_and_shape_errors():
 
 # -- Numba kernels against the numpy reference ------------------------------
 
+def _random_ring(rng, dtype, S, N, lo=-0.5, span=2.0):
+    """A ring of S random frames of N samples and its code top (0 for float32): integers over the whole code
+    range, float32 uniform on [lo, lo + span) (negative samples included)."""
+    if dtype == "float32":
+        return (rng.random((S, N)) * span + lo).astype(np.float32), 0.0
+    top = 255 if dtype == "uint8" else 65535
+    return rng.integers(0, top + 1, (S, N)).astype(dtype), top
+
+
 def float32_bound(w, frames):
     """Documented bound (docs/PREFILTER.md): |err| <= gamma_{ceil(n/8)+9} * sum_k |w_k| |x_k|, u = 2^-24, for n
     taps of consecutive frames."""
@@ -533,11 +542,7 @@ def float32_bound(w, frames):
 def test_numba_gather_matches_the_numpy_reference(dtype, static):
     rng = np.random.default_rng(5)
     H, W, S = 37, 53, 41
-    if dtype == "float32":
-        ring = (rng.random((S, H * W)) * 2 - 0.5).astype(np.float32)
-    else:
-        top = 255 if dtype == "uint8" else 65535
-        ring = rng.integers(0, top + 1, (S, H * W)).astype(dtype)
+    ring, top = _random_ring(rng, dtype, S, H * W)
     slots = rng.permutation(S)[:23].astype(np.int64)
     seqs = np.arange(23, dtype=np.int64) + 5  # consecutive frames, the groups of eight starting mid-way
     w64 = rng.normal(0.05, 0.1, 23)
@@ -651,12 +656,7 @@ def test_numba_gather_batch_matches_the_reference_within_the_float32_bound(dtype
     equal to it except within that bound of a rounding tie (integer output), clipped counts agreeing."""
     rng = np.random.default_rng(K * 7 + len(dtype))
     W, H, S, th = nk._BCHUNK // 3 + 11, 13, 60, 8  # a band spans two chunks and a remainder
-    if dtype == "float32":
-        ring = (rng.random((S, H * W)) * 2 - 0.5).astype(np.float32)
-        top = 0.0
-    else:
-        top = 255 if dtype == "uint8" else 65535
-        ring = rng.integers(0, top + 1, (S, H * W)).astype(dtype)
+    ring, top = _random_ring(rng, dtype, S, H * W)
     runs, seqs = _runs(rng, K, S)
     w64 = []
     for r in runs:
@@ -703,12 +703,7 @@ def test_an_output_is_bit_for_bit_the_same_alone_or_in_any_batch(dtype, acc):
     any number of workers sharing the bands."""
     rng = np.random.default_rng(len(dtype) + (acc is np.float64))
     W, H, S, th = 301, 9, 90, 4
-    if dtype == "float32":
-        ring = (rng.random((S, H * W)) * 4 - 1).astype(np.float32)
-        top = 0.0
-    else:
-        top = 255 if dtype == "uint8" else 65535
-        ring = rng.integers(0, top + 1, (S, H * W)).astype(dtype)
+    ring, top = _random_ring(rng, dtype, S, H * W, lo=-1.0, span=4.0)
     quantise = dtype != "float32"
     bands = (H + th - 1) // th
     scratch = np.empty((bands, 8, nk._BCHUNK), acc)

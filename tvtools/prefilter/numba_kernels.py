@@ -60,6 +60,13 @@ def _col8(w, j):
 
 
 @njit(cache=True, nogil=True, inline="always")
+def _segments8(ring, s, off, m):
+    """The segments [off, off + m) of a group's eight ring rows ``s``."""
+    return (ring[s[0], off:off + m], ring[s[1], off:off + m], ring[s[2], off:off + m], ring[s[3], off:off + m],
+            ring[s[4], off:off + m], ring[s[5], off:off + m], ring[s[6], off:off + m], ring[s[7], off:off + m])
+
+
+@njit(cache=True, nogil=True, inline="always")
 def _x8(a, i, t):
     """Sample i of the group's eight frame segments, converted to the accumulator type t."""
     return (t(a[0][i]), t(a[1][i]), t(a[2][i]), t(a[3][i]), t(a[4][i]), t(a[5][i]), t(a[6][i]), t(a[7][i]))
@@ -189,9 +196,7 @@ def _segment(ring, gslots, gw, off, n, o, ac, lut, quantise, top):
         for i in range(m):
             c[i] = 0.0
         for g in range(gslots.shape[0]):
-            s = gslots[g]
-            a = (ring[s[0], p:p + m], ring[s[1], p:p + m], ring[s[2], p:p + m], ring[s[3], p:p + m],
-                 ring[s[4], p:p + m], ring[s[5], p:p + m], ring[s[6], p:p + m], ring[s[7], p:p + m])
+            a = _segments8(ring, gslots[g], p, m)
             if lut is None:
                 _group1(a, gw[g], 0, m, c)
             else:
@@ -406,10 +411,7 @@ def _batch_band(t, ring, gslots, gw, glo, ghi, outs, acc, wc, th, quantise, top)
             for i in range(m):
                 c[i] = 0.0
         for g in range(G):
-            s = gslots[g]
-            a = (ring[s[0], off:off + m], ring[s[1], off:off + m], ring[s[2], off:off + m],
-                 ring[s[3], off:off + m], ring[s[4], off:off + m], ring[s[5], off:off + m],
-                 ring[s[6], off:off + m], ring[s[7], off:off + m])
+            a = _segments8(ring, gslots[g], off, m)
             w = gw[g]
             q = glo[g]
             left = ghi[g] - q + 1
