@@ -4,6 +4,7 @@ reader written from docs/FORMAT.md, and fuzzed truncation/corruption."""
 from __future__ import annotations
 
 import io
+import os
 import json
 import struct
 
@@ -242,3 +243,163 @@ def test_abort_leaves_frames_and_reports_truncation(tmp_path):
             for f in r:
                 got.append(f.data.copy())
     assert len(got) == 2 and np.array_equal(got[1], frames[1])
+
+
+# -- pipes: the reader's one system call a frame, the writer's one writev a record ----------------------------
+
+def _pipe_reader(rfd: int):
+    src = ByteSource(io.FileIO(rfd, "rb", closefd=True), "pipe", owns=True)
+    return Reader(Input(name="pipe", stream=src))
+
+
+def _feed(wfd: int, chunks, pause: float = 0.0):
+    """Write ``chunks`` into the pipe from a thread (pausing between them), then close it."""
+    import threading
+    import time
+
+    def run():
+        try:
+            for c in chunks:
+                view = memoryview(c)
+                while view:
+                    view = view[os.write(wfd, view):]
+                if pause:
+                    time.sleep(pause)
+        except BrokenPipeError:
+            pass
+        finally:
+            os.close(wfd)
+
+    t = threading.Thread(target=run, daemon=True)
+    t.start()
+    return t
+
+
+def _untagged_stream(n=4, h=5, w=7):
+    """A valid stream with no frame tags (a record's samples follow its 56 bytes at once), from the writer."""
+    frames = make_frames("uint16", 1, n=n, h=h, w=w, seed=3)
+    buf = io.BytesIO()
+    hd = StreamHeader.for_array(frames[0], fps=10.0)
+    from tvtools.frames.native import _END, _REC, encode_header
+
+    buf.write(encode_header(hd))
+    for i, f in enumerate(frames):
+        buf.write(_REC.pack(b"FRAM", 0, f.nbytes, i, i / 10, i / 10 + 0.05, 1.0, 0, 0) + f.tobytes())
+    buf.write(_END.pack(b"TEND", 0, n))
+    return buf.getvalue()
+
+
+@settings(max_examples=60, deadline=5000, suppress_health_check=[HealthCheck.too_slow])
+@given(st.data())
+def test_a_pipe_cut_anywhere_into_any_pieces_gives_the_frames_or_a_clean_error(data):
+    """Through a real pipe, the reader's read-ahead (each frame's samples and the next record's header in one
+    readv) must give exactly the frames of the documented layout, however the writer's bytes are split, and
+    for a stream cut short every whole frame before the cut, then a clean error."""
+    raw = data.draw(st.sampled_from([_untagged_stream(), _valid_stream()[0]]))
+    cut = data.draw(st.one_of(st.just(len(raw)), st.integers(0, len(raw))))
+    body = raw[:cut]
+    sizes = data.draw(st.lists(st.integers(1, 97), max_size=40))
+    chunks, pos = [], 0
+    for s in sizes:
+        if pos >= len(body):
+            break
+        chunks.append(body[pos:pos + s])
+        pos += s
+    if pos < len(body):
+        chunks.append(body[pos:])
+    _, want, want_meta = independent_read(raw)
+    r, w = os.pipe()
+    feeder = _feed(w, chunks, pause=data.draw(st.sampled_from([0.0, 0.001])))  # with pauses reads come short
+    got, err = [], None
+    try:
+        reader = _pipe_reader(r)
+        for f in reader:
+            got.append((f.data.copy(), f.meta))
+    except UserError as exc:
+        err = exc
+    finally:
+        feeder.join(5)
+    if cut == len(raw):
+        assert err is None
+        assert len(got) == len(want)
+    else:
+        assert isinstance(err, FormatError), f"cut at {cut} of {len(raw)}: no error"
+        assert len(got) <= len(want)
+    for (a, m), b, mb in zip(got, want, want_meta, strict=False):
+        assert np.array_equal(a, b) and m.to_dict() == {**mb}
+
+
+def test_a_live_pipe_gives_each_frame_without_waiting_for_the_next():
+    """The read-ahead must not hold a frame back until the next record starts: a camera pipe that has sent
+    one frame and then nothing gets that frame read at once."""
+    import threading
+
+    raw = _untagged_stream(n=2)
+    _, want, _ = independent_read(raw)
+    hdr_end = len(raw) - 2 * (56 + want[0].nbytes) - 16
+    first = hdr_end + 56 + want[0].nbytes
+    r, w = os.pipe()
+    os.write(w, raw[:first])  # the header and one frame; the writer then stays silent, the pipe open
+    out = {}
+
+    def read_two():
+        reader = _pipe_reader(r)
+        out["a"] = reader.read().data.copy()
+        out["b"] = reader.read().data.copy()
+        out["end"] = reader.read()
+
+    t = threading.Thread(target=read_two, daemon=True)
+    t.start()
+    deadline = 5.0
+    import time
+
+    t0 = time.monotonic()
+    while "a" not in out and time.monotonic() - t0 < deadline:
+        time.sleep(0.01)
+    assert "a" in out and np.array_equal(out["a"], want[0]), "the first frame waited for the next record"
+    assert "b" not in out
+    os.write(w, raw[first:])
+    os.close(w)
+    t.join(5)
+    assert np.array_equal(out["b"], want[1]) and out["end"] is None
+
+
+WRITE_BIG = """
+import numpy as np
+from tvtools.frames import Frame, FrameMeta, StreamHeader, open_writer
+frames = np.random.default_rng(5).integers(0, 65535, size=(3, 600, 500), endpoint=True).astype(np.uint16)
+with open_writer("-", StreamHeader.for_array(frames[0], fps=5.0)) as w:
+    for i, f in enumerate(frames):
+        w.write(Frame(f, FrameMeta(index=i, t_start=i / 5, t_end=i / 5 + 0.1, tags={"n": "x" * (i * 1000 + 3)})))
+"""
+
+
+def test_records_larger_than_the_pipe_go_through_writev_whole():
+    """Into a non-blocking pipe (a parent's choice the writer inherits on stdout) writev stops short, mid
+    header or mid samples, or refuses (EAGAIN) while the pipe is full: the writer must go on from where it
+    stopped, for every record (1.8 MB through a 1 MiB pipe read slowly, read back by the documented layout)."""
+    import subprocess
+    import sys
+    import time
+
+    r, w = os.pipe()
+    os.set_blocking(w, False)
+    p = subprocess.Popen([sys.executable, "-c", WRITE_BIG], stdout=w)
+    os.close(w)
+    got = bytearray()
+    t0 = time.monotonic()
+    try:
+        while chunk := os.read(r, 4093):  # small, odd, slow reads: the writer's pipe fills and drains
+            got.extend(chunk)
+            if len(got) % 7 == 0:
+                time.sleep(0.001)
+            assert len(got) < 4 << 20 and time.monotonic() - t0 < 60, "the writer repeats itself"
+    finally:
+        os.close(r)
+        if p.poll() is None:
+            p.kill()
+    assert p.wait(30) == 0
+    frames = np.random.default_rng(5).integers(0, 65535, size=(3, 600, 500), endpoint=True).astype(np.uint16)
+    _, back, back_meta = independent_read(bytes(got))
+    assert all(np.array_equal(a, b) for a, b in zip(back, frames, strict=True))
+    assert [m["tags"]["n"] for m in back_meta] == ["x" * (i * 1000 + 3) for i in range(3)]

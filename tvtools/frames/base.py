@@ -8,6 +8,7 @@ at construction and frames through ``write``. Both are context managers.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Iterator
 
 import numpy as np
@@ -58,7 +59,7 @@ class FrameReader:
                     )
         if self.check_times:
             t0, t1 = meta.t_start, meta.t_end
-            if not (np.isfinite(t0) and np.isfinite(t1)) or t1 < t0:
+            if not (math.isfinite(t0) and math.isfinite(t1)) or t1 < t0:
                 raise TimestampError(
                     f"{self.name}: frame {meta.index} has exposure window [{t0!r}, {t1!r}] (end before start)"
                 )

@@ -83,16 +83,24 @@ class Reader(FrameReader):
         raw = self._src.read_exact(hlen, "the stream header")
         self.header = StreamHeader.from_dict(_json_loads(raw, "stream header", self.name))
         self._rec = bytearray(_REC.size)
+        self._have = 0  # bytes of the next record's header already in _rec (read with the previous samples)
         self._ended = False
         self._count = 0
         self._dtype = self.header.np_dtype.newbyteorder("<")
+        self._shape = self.header.shape
+        self._np_dtype = self.header.np_dtype
+        self._nbytes = self.header.frame_nbytes
 
     def _read(self, out):
         if self._ended:
             return None
         src = self._src
-        got = src.readinto(memoryview(self._rec)[:4])
-        if got == 0:
+        rec = self._rec
+        mv = memoryview(rec)
+        have, self._have = self._have, 0
+        if have < _END.size:  # a record starts with at least the end record's 16 bytes
+            have += src.readinto_some(mv[have:], _END.size - have)
+        if have == 0:
             self._ended = True
             if self.strict_end:
                 raise TruncatedError(
@@ -100,25 +108,27 @@ class Reader(FrameReader):
                     "(truncated, or the writer was killed)"
                 )
             return None
-        if got < 4:
+        if have < 4:
             raise TruncatedError(f"{self.name}: input ends inside the record after frame {self._count}")
-        tag = bytes(self._rec[:4])
+        tag = bytes(rec[:4])
         if tag == b"TEND":
-            rest = src.read_exact(_END.size - 4, "the end record")
-            _, zero, count = _END.unpack(b"TEND" + rest)
+            if have < _END.size:
+                raise TruncatedError(f"{self.name}: input ends inside the end record")
+            _, zero, count = _END.unpack_from(rec)
             self._ended = True
             if count != self._count:
                 raise FormatError(f"{self.name}: end record says {count} frames, stream held {self._count}")
-            if not src.at_eof():
+            if have > _END.size or not src.at_eof():
                 raise FormatError(f"{self.name}: data after the end record")
             return None
         if tag != b"FRAM":
             raise FormatError(f"{self.name}: corrupt stream: bad record tag {tag!r} after frame {self._count}")
-        src.readinto_exact(memoryview(self._rec)[4:], f"the header of frame {self._count}")
-        _, tags_len, plen, index, t0, t1, gain, cam, _flags = _REC.unpack(self._rec)
-        if plen != self.header.frame_nbytes:
+        if have < _REC.size:
+            src.readinto_exact(mv[have:], f"the header of frame {self._count}")
+        _, tags_len, plen, index, t0, t1, gain, cam, _flags = _REC.unpack(rec)
+        if plen != self._nbytes:
             raise FormatError(
-                f"{self.name}: frame {self._count} has {plen} bytes, the header promises {self.header.frame_nbytes}"
+                f"{self.name}: frame {self._count} has {plen} bytes, the header promises {self._nbytes}"
             )
         if tags_len > MAX_JSON:
             raise FormatError(f"{self.name}: frame {self._count} tags length {tags_len} is absurd")
@@ -126,12 +136,17 @@ class Reader(FrameReader):
         if tags_len:
             tags = _json_loads(src.read_exact(tags_len, f"the tags of frame {self._count}"), "frame tags", self.name)
         if out is None:
-            out = np.empty(self.header.shape, dtype=self.header.np_dtype)
-        else:
+            out = np.empty(self._shape, dtype=self._np_dtype)
+        elif out.shape != self._shape or out.dtype != self._np_dtype:
             self.header.check_frame(out)
         if not out.flags.c_contiguous:
             raise ValueError("out must be C-contiguous")
-        src.readinto_exact(out, f"frame {self._count}")
+        # the samples, and with them the next record's header where it is already in (one system call a
+        # frame from a pipe that runs ahead; a live pipe returns as soon as the samples are in)
+        got = src.readv_some((out, mv), plen)
+        if got < plen:
+            raise TruncatedError(f"{self.name}: input ends inside frame {self._count} ({got} of {plen} bytes)")
+        self._have = got - plen
         if not _LITTLE and out.dtype.itemsize > 1:  # pragma: no cover - big-endian hosts
             out.byteswap(inplace=True)
         self._count += 1
@@ -158,8 +173,7 @@ class Writer(FrameWriter):
             b"FRAM", len(tags), data.nbytes, int(m.index), float(m.t_start), float(m.t_end), float(m.gain),
             int(m.camera_id), 0,
         )
-        self._sink.write(rec + tags)
-        self._sink.write(data)
+        self._sink.write_parts((rec + tags, data))  # one system call: see ByteSink.write_parts
 
     def close(self):
         if self._closed:

@@ -115,6 +115,62 @@ class ByteSource:
         self.offset += got
         return got
 
+    def _from_prefix(self, mv) -> int:
+        k = min(len(mv), len(self._prefix))
+        mv[:k] = self._prefix[:k]
+        self._prefix = self._prefix[k:]
+        return k
+
+    def readinto_some(self, buf, need: int) -> int:
+        """Read at least ``need`` bytes into ``buf`` (fewer only at EOF), and whatever more is already
+        there, up to ``len(buf)``: each system call takes what the kernel has, so a pipe never blocks for
+        the bytes beyond ``need``. Returns the count."""
+        mv = memoryview(buf).cast("B")
+        got = self._from_prefix(mv) if self._prefix else 0
+        while got < need:
+            r = self._raw.readinto(mv[got:])
+            if not r:
+                break
+            got += r
+        self.offset += got
+        return got
+
+    def readv_some(self, bufs, need: int) -> int:
+        """:meth:`readinto_some` over several buffers in turn (``readv``: a frame's samples and the next
+        record's header in one system call when the header is already in the pipe)."""
+        mvs = [memoryview(b).cast("B") for b in bufs]
+        sizes = [len(m) for m in mvs]
+        got = 0
+        try:
+            fd = self._raw.fileno()
+        except (AttributeError, OSError, ValueError):
+            fd = None
+        while got < need:
+            # the buffers' unfilled parts, in order
+            rest, skip = [], got
+            for m, n in zip(mvs, sizes, strict=True):
+                if skip >= n:
+                    skip -= n
+                    continue
+                rest.append(m[skip:])
+                skip = 0
+            if not rest:
+                break
+            if self._prefix:
+                r = self._from_prefix(rest[0])
+            elif fd is not None:
+                try:
+                    r = os.readv(fd, rest)
+                except InterruptedError:  # pragma: no cover - PEP 475 retries already
+                    continue
+            else:
+                r = self._raw.readinto(rest[0])
+            if not r:
+                break
+            got += r
+        self.offset += got
+        return got
+
     def read(self, n: int) -> bytes:
         """Read up to ``n`` bytes (fewer only at EOF)."""
         buf = bytearray(n)
@@ -214,6 +270,27 @@ class ByteSink:
             if n is None:  # pragma: no cover - non-blocking fd
                 continue
             mv = mv[n:]
+
+    def write_parts(self, parts) -> None:
+        """Write several buffers as one ``writev`` (a frame's record header and its samples): a reader
+        blocked on a pipe is woken once, when the whole record is in, instead of once for the header and
+        then fighting this writer for the pipe's lock while the samples are copied in."""
+        mvs = [memoryview(p).cast("B") for p in parts]
+        fd = self._f.fileno()
+        while mvs:
+            try:
+                n = os.writev(fd, mvs)
+            except BlockingIOError:  # a descriptor a parent made non-blocking: wait until it takes more
+                import select
+
+                select.select([], [fd], [])
+                continue
+            while mvs and n >= len(mvs[0]):
+                n -= len(mvs[0])
+                mvs.pop(0)
+            if n:
+                mvs[0] = mvs[0][n:]
+            mvs = [m for m in mvs if len(m)]
 
     def flush(self) -> None:
         pass  # unbuffered
