@@ -4,8 +4,8 @@ reader written from docs/FORMAT.md, and fuzzed truncation/corruption."""
 from __future__ import annotations
 
 import io
-import os
 import json
+import os
 import struct
 
 import numpy as np
