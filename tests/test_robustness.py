@@ -363,6 +363,8 @@ KNOWN: dict[tuple[str, str], str] = {}
 # the cell signals them once their output has begun (the stream header) instead of waiting for a frame.
 HOLDS_FRAMES: dict[str, str] = {
     "tv-smear": "from a pipe it smears only once its plate is final (--median-frames frames, 50 by default)",
+    **{f"tv-fourier {m}": "from a pipe it transforms a chunk at a time: nothing comes out before the chunk (as many "
+       "frames as fit 8 MiB, 16 to 256: 256 here) fills or the input ends" for m in ("power", "maxfreq", "edit")},
 }
 
 
