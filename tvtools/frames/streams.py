@@ -272,9 +272,10 @@ class ByteSink:
             mv = mv[n:]
 
     def write_parts(self, parts) -> None:
-        """Write several buffers as one ``writev`` (a frame's record header and its samples): a reader
-        blocked on a pipe is woken once, when the whole record is in, instead of once for the header and
-        then fighting this writer for the pipe's lock while the samples are copied in."""
+        """Write several buffers as one ``writev`` (a frame's record header and its samples): one system
+        call a record instead of two, and a reader blocked on a pipe is woken once, when the whole record
+        is in, rather than first for its 56-byte header. (End to end through tv-prefilter no difference was
+        measurable: docs/BENCHMARKS.md, session 9.)"""
         mvs = [memoryview(p).cast("B") for p in parts]
         fd = self._f.fileno()
         while mvs:

@@ -36,7 +36,8 @@ MAX_BATCH = 8  # tvtools.prefilter.stream.MAX_BATCH, not imported here: --help s
 # Frames from a pipe or a file: one output at a time. The reader's copy into the ring bounds the run, so batches
 # do not make it faster (end to end at 1 MPixel, 500 -> 60 Hz, six runs each: --batch 1 a median 1,968 input
 # frames/s, --batch 8 1,880; docs/PREFILTER.md, "Batches") and they need a ring almost three times as large
-# (195 MB against 69 MB). They pay where the frames are already in memory: the API's default is 8.
+# (195 MB against 69 MB). Holding outputs for full batches while the pipe has more frames was slower still
+# (docs/PREFILTER.md, section 6). They pay where the frames are already in memory: the API's default is 8.
 DEFAULT_BATCH = 1
 
 EXAMPLES = """\b
