@@ -15,6 +15,10 @@ the last columns; the load average printed before and after):
 * raw pipe: a writer process os.write()s the frame bytes into a 1 MiB pipe,
   a reader readinto()s them (what ``cat`` does): the ceiling of any tool
   that reads frames through a pipe.
+* the raw pipe and tv-prefilter end to end (default options) in three
+  interleaved rounds, each row the median run (the VM drifts by up to 1.4x
+  within minutes; the rounds are printed after the table); the other
+  variants one run each.
 * tv-prefilter end to end: a writer process emits the native .tvf stream
   (with per-frame metadata) into ``tv-prefilter --rate 60 --kernel
   mitchell``, output to /dev/null; rate from its own first-frame-to-last-
@@ -135,6 +139,7 @@ def _env(wide: bool) -> dict:
     return env
 
 
+ROUNDS: dict[str, list[tuple[float, float]]] = {}  # size -> (raw pipe, tv-prefilter) input frames/s per round
 STAGES: dict[str, tuple[float, float]] = {}  # size -> tv-prefilter's (reading thread, worker) CPU ms per input frame
 
 
@@ -372,8 +377,12 @@ def main() -> None:
     print(f"{'size':10} {'path':48} {'input fps':>10} {'CPU ms/fr':>10} {'vs pipe':>8} {'vs ffmpeg':>10}")
     for (W, H), n_e2e in (((1024, 1000), n), ((256, 240), 4 * n)):
         size = f"{H}x{W}"
-        pipe, pipe_cpu = bench_raw_pipe(n_e2e, W, H)
-        steady, steady_cpu, wall, wall_cpu = bench_prefilter_pipe(n_e2e, W, H)
+        # this VM's speed drifts by up to 1.4x within minutes: the raw pipe and the default end to end alternate
+        # for three rounds, and their rows are the median run of each (the other variants: one run each)
+        rounds = [(bench_raw_pipe(n_e2e, W, H), bench_prefilter_pipe(n_e2e, W, H)) for _ in range(1 if a.quick else 3)]
+        pipe, pipe_cpu = sorted(r[0] for r in rounds)[len(rounds) // 2]
+        steady, steady_cpu, wall, wall_cpu = sorted(r[1] for r in rounds)[len(rounds) // 2]
+        ROUNDS[size] = [(r[0][0], r[1][0]) for r in rounds]
         steady2, steady2_cpu, _, _ = bench_prefilter_pipe(n_e2e, W, H, ("--threads", "2"))
         steady_b8, steady_b8_cpu, _, _ = bench_prefilter_pipe(n_e2e, W, H, ("--batch", "8"))
         steady_n, steady_n_cpu, _, _ = bench_prefilter_pipe(n_e2e, W, H, wide=False)
@@ -409,6 +418,9 @@ def main() -> None:
             speed_bars.append((f"{size} {name}", v, "prefilter" in name.lower(), size))
         sys.stdout.flush()
     print(f"# load average at the end: {' '.join(f'{v:.1f}' for v in os.getloadavg())}")
+    for size, rr in ROUNDS.items():
+        print(f"# {size} raw pipe / tv-prefilter end to end per round (the rows: the median run of each): "
+              + ", ".join(f"{p:.0f} / {e:.0f} ({100 * e / p:.0f}%)" for p, e in rr))
     print("\n# CPU ms per input frame by stage (same run): the raw pipe's reader; tv-prefilter end to end, its "
           "reading thread (read into the ring, bookkeeping) and its worker thread (kernel on frames fresh from the "
           "pipe, and writing the output); the kernel alone through the API on ring slots that stay in cache")
