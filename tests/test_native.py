@@ -275,8 +275,20 @@ def _feed(wfd: int, chunks, pause: float = 0.0):
     return t
 
 
+def _frame_ends(raw: bytes) -> list[int]:
+    """The byte offset where each frame's samples end, by the documented layout."""
+    (hlen,) = struct.unpack_from("<I", raw, 12)
+    pos, ends = 16 + hlen, []
+    while raw[pos:pos + 4] == b"FRAM":
+        tlen, plen = struct.unpack_from("<IQ", raw, pos + 4)
+        pos += 56 + tlen + plen
+        ends.append(pos)
+    return ends
+
+
 def _untagged_stream(n=4, h=5, w=7):
-    """A valid stream with no frame tags (a record's samples follow its 56 bytes at once), from the writer."""
+    """A valid stream with no frame tags (a record's samples follow its 56 bytes at once), built record by
+    record from the documented layout."""
     frames = make_frames("uint16", 1, n=n, h=h, w=w, seed=3)
     buf = io.BytesIO()
     hd = StreamHeader.for_array(frames[0], fps=10.0)
@@ -321,10 +333,10 @@ def test_a_pipe_cut_anywhere_into_any_pieces_gives_the_frames_or_a_clean_error(d
         feeder.join(5)
     if cut == len(raw):
         assert err is None
-        assert len(got) == len(want)
     else:
         assert isinstance(err, FormatError), f"cut at {cut} of {len(raw)}: no error"
-        assert len(got) <= len(want)
+    # every frame whose samples are all in is delivered (then the error), and no other
+    assert len(got) == sum(e <= cut for e in _frame_ends(raw)), (cut, len(got))
     for (a, m), b, mb in zip(got, want, want_meta, strict=False):
         assert np.array_equal(a, b) and m.to_dict() == {**mb}
 
