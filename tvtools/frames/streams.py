@@ -44,6 +44,20 @@ def enlarge_pipe(fd: int, size: int = PIPE_SIZE) -> int | None:
         return None
 
 
+def _advance(views: list[memoryview], n: int) -> list[memoryview]:
+    """``views`` with their first ``n`` bytes taken off, the emptied ones dropped (what a short ``readv`` or
+    ``writev`` of ``n`` bytes leaves to do)."""
+    rest = [v for v in views if len(v)]
+    i = 0
+    while i < len(rest) and n >= len(rest[i]):
+        n -= len(rest[i])
+        i += 1
+    rest = rest[i:]
+    if n:
+        rest[0] = rest[0][n:]
+    return rest
+
+
 def is_stdio(path) -> bool:
     return path is None or path == "-"
 
@@ -96,24 +110,7 @@ class ByteSource:
 
     def readinto(self, buf) -> int:
         """Fill ``buf`` completely; returns bytes read (< len only at EOF)."""
-        mv = memoryview(buf).cast("B")
-        n = len(mv)
-        got = 0
-        if self._prefix:
-            k = min(n, len(self._prefix))
-            mv[:k] = self._prefix[:k]
-            self._prefix = self._prefix[k:]
-            got = k
-        while got < n:
-            try:
-                r = self._raw.readinto(mv[got:])
-            except InterruptedError:  # pragma: no cover - PEP 475 retries already
-                continue
-            if not r:
-                break
-            got += r
-        self.offset += got
-        return got
+        return self.readinto_some(buf, memoryview(buf).nbytes)
 
     def _from_prefix(self, mv) -> int:
         k = min(len(mv), len(self._prefix))
@@ -128,7 +125,10 @@ class ByteSource:
         mv = memoryview(buf).cast("B")
         got = self._from_prefix(mv) if self._prefix else 0
         while got < need:
-            r = self._raw.readinto(mv[got:])
+            try:
+                r = self._raw.readinto(mv[got:])
+            except InterruptedError:  # pragma: no cover - PEP 475 retries already
+                continue
             if not r:
                 break
             got += r
@@ -138,24 +138,13 @@ class ByteSource:
     def readv_some(self, bufs, need: int) -> int:
         """:meth:`readinto_some` over several buffers in turn (``readv``: a frame's samples and the next
         record's header in one system call when the header is already in the pipe)."""
-        mvs = [memoryview(b).cast("B") for b in bufs]
-        sizes = [len(m) for m in mvs]
-        got = 0
+        rest = _advance([memoryview(b).cast("B") for b in bufs], 0)
         try:
             fd = self._raw.fileno()
         except (AttributeError, OSError, ValueError):
             fd = None
-        while got < need:
-            # the buffers' unfilled parts, in order
-            rest, skip = [], got
-            for m, n in zip(mvs, sizes, strict=True):
-                if skip >= n:
-                    skip -= n
-                    continue
-                rest.append(m[skip:])
-                skip = 0
-            if not rest:
-                break
+        got = 0
+        while got < need and rest:
             if self._prefix:
                 r = self._from_prefix(rest[0])
             elif fd is not None:
@@ -168,6 +157,7 @@ class ByteSource:
             if not r:
                 break
             got += r
+            rest = _advance(rest, r)
         self.offset += got
         return got
 
@@ -276,22 +266,17 @@ class ByteSink:
         call a record instead of two, and a reader blocked on a pipe is woken once, when the whole record
         is in, rather than first for its 56-byte header. (End to end through tv-prefilter no difference was
         measurable: docs/BENCHMARKS.md, session 9.)"""
-        mvs = [memoryview(p).cast("B") for p in parts]
+        rest = _advance([memoryview(p).cast("B") for p in parts], 0)
         fd = self._f.fileno()
-        while mvs:
+        while rest:
             try:
-                n = os.writev(fd, mvs)
+                n = os.writev(fd, rest)
             except BlockingIOError:  # a descriptor a parent made non-blocking: wait until it takes more
                 import select
 
                 select.select([], [fd], [])
                 continue
-            while mvs and n >= len(mvs[0]):
-                n -= len(mvs[0])
-                mvs.pop(0)
-            if n:
-                mvs[0] = mvs[0][n:]
-            mvs = [m for m in mvs if len(m)]
+            rest = _advance(rest, n)
 
     def flush(self) -> None:
         pass  # unbuffered
