@@ -19,11 +19,6 @@ the last columns; the load average printed before and after):
   interleaved rounds, each row the median run (the VM drifts by up to 1.4x
   within minutes; the rounds are printed after the table); the other
   variants one run each.
-* the same with ``--pin no`` (the scheduler places the reading thread and
-  the worker; the default keeps them on separate CPUs from a pipe), in the
-  same rounds; and two pipelines started together (what ``make -j2`` does
-  on two cores), with the default and with ``--pin no``: the input frames/s
-  of both together, wall clock with start-up, three interleaved rounds.
 * tv-prefilter end to end: a writer process emits the native .tvf stream
   (with per-frame metadata) into ``tv-prefilter --rate 60 --kernel
   mitchell``, output to /dev/null; rate from its own first-frame-to-last-
@@ -145,7 +140,6 @@ def _env(wide: bool) -> dict:
 
 
 ROUNDS: dict[str, list[tuple[float, float]]] = {}  # size -> (raw pipe, tv-prefilter) input frames/s per round
-TWO: dict[str, list[tuple[float, float]]] = {}  # size -> (default, --pin no) of two pipelines at once, per round
 STAGES: dict[str, tuple[float, float]] = {}  # size -> tv-prefilter's (reading thread, worker) CPU ms per input frame
 
 
@@ -172,23 +166,6 @@ def bench_prefilter_pipe(n, w, h, extra=(), wide=True) -> tuple[float, float, fl
     if st and not extra and wide:
         STAGES.setdefault(f"{h}x{w}", (float(st.group(1)), float(st.group(2))))
     return float(m.group(4)), float(m.group(5)), n / wall, 1e3 * cpu / n
-
-
-def bench_two_at_once(n, w, h, extra=()) -> float:
-    """Two writer | tv-prefilter pipelines started together (a ``make -j2`` batch on two cores): the input
-    frames/s of both together, wall clock from the start to the end of the later one (with start-up)."""
-    t0 = time.perf_counter()
-    procs = []
-    for _ in range(2):
-        wp = writer("tvf", n, w, h)
-        p = subprocess.Popen([*tool("tv-prefilter"), "--rate", str(RATE), "--kernel", "mitchell", "-q", *extra],
-                             stdin=wp.stdout, stdout=subprocess.DEVNULL, env=_env(True))
-        wp.stdout.close()
-        procs.append((wp, p))
-    for wp, p in procs:
-        if p.wait() or wp.wait():
-            raise SystemExit("tv-prefilter failed in the two-at-once run")
-    return 2 * n / (time.perf_counter() - t0)
 
 
 def mitchell_weights(ratio: float, taps: int = 33) -> list[float]:
@@ -402,18 +379,10 @@ def main() -> None:
         size = f"{H}x{W}"
         # this VM's speed drifts by up to 1.4x within minutes: the raw pipe and the default end to end alternate
         # for three rounds, and their rows are the median run of each (the other variants: one run each)
-        # (and the default's thread placement against --pin no, and two pipelines at once with each)
-        rounds = [(bench_raw_pipe(n_e2e, W, H), bench_prefilter_pipe(n_e2e, W, H),
-                   bench_prefilter_pipe(n_e2e, W, H, ("--pin", "no"))) for _ in range(1 if a.quick else 3)]
+        rounds = [(bench_raw_pipe(n_e2e, W, H), bench_prefilter_pipe(n_e2e, W, H)) for _ in range(1 if a.quick else 3)]
         pipe, pipe_cpu = sorted(r[0] for r in rounds)[len(rounds) // 2]
         steady, steady_cpu, wall, wall_cpu = sorted(r[1] for r in rounds)[len(rounds) // 2]
-        unpinned, unpinned_cpu, _, _ = sorted(r[2] for r in rounds)[len(rounds) // 2]
-        ROUNDS[size] = [(r[0][0], r[1][0], r[2][0]) for r in rounds]
-        two = [(bench_two_at_once(n_e2e, W, H, ()), bench_two_at_once(n_e2e, W, H, ("--pin", "no")))
-               for _ in range(1 if a.quick else 3)]
-        TWO[size] = two
-        two_pin = sorted(t[0] for t in two)[len(two) // 2]
-        two_no = sorted(t[1] for t in two)[len(two) // 2]
+        ROUNDS[size] = [(r[0][0], r[1][0]) for r in rounds]
         steady2, steady2_cpu, _, _ = bench_prefilter_pipe(n_e2e, W, H, ("--threads", "2"))
         steady_b8, steady_b8_cpu, _, _ = bench_prefilter_pipe(n_e2e, W, H, ("--batch", "8"))
         steady_n, steady_n_cpu, _, _ = bench_prefilter_pipe(n_e2e, W, H, wide=False)
@@ -431,9 +400,6 @@ def main() -> None:
         rows = [("raw pipe (1 MiB), os.write -> readinto", pipe, pipe_cpu),
                 ("tv-prefilter end to end (steady state)", steady, steady_cpu),
                 ("tv-prefilter end to end (wall, with start-up)", wall, wall_cpu),
-                ("tv-prefilter end to end, --pin no", unpinned, unpinned_cpu),
-                ("two pipelines at once, together (wall)", two_pin, float("nan")),
-                ("two pipelines at once, --pin no (wall)", two_no, float("nan")),
                 ("tv-prefilter end to end, --threads 2", steady2, steady2_cpu),
                 ("tv-prefilter end to end, --batch 8", steady_b8, steady_b8_cpu),
                 ("tv-prefilter end to end, 256-bit vectors", steady_n, steady_n_cpu),
@@ -453,12 +419,8 @@ def main() -> None:
         sys.stdout.flush()
     print(f"# load average at the end: {' '.join(f'{v:.1f}' for v in os.getloadavg())}")
     for size, rr in ROUNDS.items():
-        print(f"# {size} raw pipe / tv-prefilter end to end / --pin no per round (the rows: the median run of "
-              "each): " + ", ".join(f"{p:.0f} / {e:.0f} ({100 * e / p:.0f}%) / {u:.0f} ({100 * u / p:.0f}%)"
-                                    for p, e, u in rr))
-    for size, tt in TWO.items():
-        print(f"# {size} two pipelines at once, input frames/s of both together, default / --pin no per round: "
-              + ", ".join(f"{x:.0f} / {y:.0f}" for x, y in tt))
+        print(f"# {size} raw pipe / tv-prefilter end to end per round (the rows: the median run of each): "
+              + ", ".join(f"{p:.0f} / {e:.0f} ({100 * e / p:.0f}%)" for p, e in rr))
     print("\n# CPU ms per input frame by stage (same run): the raw pipe's reader; tv-prefilter end to end, its "
           "reading thread (read into the ring, bookkeeping) and its worker thread (kernel on frames fresh from the "
           "pipe, and writing the output); the kernel alone through the API on ring slots that stay in cache")

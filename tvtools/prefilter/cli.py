@@ -77,7 +77,6 @@ class Options:
     threads: int | None
     quiet: bool
     batch: int = DEFAULT_BATCH
-    pin: str = "auto"
 
 
 def parse_rate(text: str) -> float:
@@ -144,20 +143,12 @@ def run_prefilter(o: Options) -> None:
     wide_vectors()  # 512-bit vectors on AVX-512 hosts: must precede the first numba import
     import numba
 
-    from tvtools.affinity import Placement, cpu_list, is_live_source
     from tvtools.frames import open_reader
     from tvtools.prefilter import Prefilter
 
     # the main thread reads the input while the kernels run: by default they get the other cores
     threads = o.threads or max(1, (os.cpu_count() or 2) - 1)
-    threads = max(1, min(threads, numba.config.NUMBA_NUM_THREADS))
-    numba.set_num_threads(threads)
-    # the reading thread on the CPU it is on, the worker on the others: a producer piping frames in then shares
-    # the reader's CPU and the kernels keep theirs (tvtools.affinity; docs/PREFILTER.md, "Placement")
-    # (released if the worker keeps waiting for its CPU: oversubscribed, pinned threads cannot move)
-    placement = None
-    if o.pin == "yes" or (o.pin == "auto" and is_live_source(o.input)):
-        placement = Placement.start(threads)
+    numba.set_num_threads(max(1, min(threads, numba.config.NUMBA_NUM_THREADS)))
     with open_reader(o.input, format=o.input_format) as raw:
         r = StopAtError(raw)  # a stream error ends the input: the outputs of the good frames come first
         h = r.header
@@ -165,7 +156,7 @@ def run_prefilter(o: Options) -> None:
         pf = Prefilter(h, o.rate, o.kernel, display=o.display, phase=o.phase, origin=o.origin, dtype=o.dtype,
                        accumulate=o.accumulate, drop_taps=o.drop_taps, static_tol=o.static_tol, edges=o.edges,
                        linearize=o.linearize, black_frame=black, demosaic=o.demosaic, engine=o.engine,
-                       asynchronous=True, batch=o.batch, worker_cpus=placement.worker_cpus if placement else None)
+                       asynchronous=True, batch=o.batch)
         for msg in pf.warnings:
             warn(msg)
         if pf.curve is not None:
@@ -194,8 +185,6 @@ def run_prefilter(o: Options) -> None:
                         w_first = pf.stats.worker_cpu
                     for out in pf.push(f.data, f.meta):
                         w.write(out)
-                    if placement is not None:
-                        placement.check(pf.worker_tid, time.perf_counter())
                     prog.update()
                 for out in pf.finish():
                     w.write(out)
@@ -222,12 +211,7 @@ def run_prefilter(o: Options) -> None:
             f"{elapsed:.3f} s, {rate:.0f} input frames/s"
             + (f", {1e3 * cpu / (s.inputs - 1):.3f} ms CPU per input frame" if s.inputs > 1 else "")
             + (f" (reading thread {1e3 * main_cpu / (s.inputs - 1):.3f}, worker {1e3 * worker_cpu / (s.inputs - 1):.3f})"
-               if s.inputs > 1 and worker_cpu > 0 else "")
-            + (f"; reading thread on CPU {placement.reader_cpu}, worker on CPU {cpu_list(pf.worker_cpus)}"
-               if placement and pf.worker_cpus else "")
-            + (f" for the first {placement.released_after:.1f} s (then unpinned: the worker waited "
-               f"{100 * placement.wait_share:.0f} % of its run time for a CPU)"
-               if placement and placement.released_after is not None else ""))
+               if s.inputs > 1 and worker_cpu > 0 else ""))
     else:
         warn(f"{s.inputs} input frames give no complete output frame (the {pf.kernel.name} kernel spans "
              f"{(pf.hi - pf.lo) * pf.T * 1e3:.4g} ms; --edges keep emits partial ones)")
@@ -278,15 +262,12 @@ def run_prefilter(o: Options) -> None:
               help="When outputs queue up (input faster than they are computed one by one), compute up to N "
                    f"(at most {MAX_BATCH}) together, each input frame read once for all of them; 1: one at a time "
                    "(from a pipe as fast, with a smaller ring).")
-@click.option("--pin", type=click.Choice(["auto", "yes", "no"]), default="auto", show_default=True,
-              help="Keep the reading thread on its CPU and the kernels on the others (auto: when the input is a "
-                   "pipe, FIFO or socket and the kernels leave a CPU free); no: the scheduler places them.")
 @click.option("--print-kernel", is_flag=True, help="Print the kernel as text (u in output periods, m(u)) and exit.")
 @click.option("--list-kernels", is_flag=True, help="List the kernels and displays and exit.")
 @common_options
 def cli(input_, output, format_, input_format, rate, kernel, display, phase, origin, dtype, accumulate, drop_taps,
-        static_tol, edges, linearize, demosaic, black_frame, engine, threads, batch, pin, print_kernel,
-        list_kernels, quiet, debug):
+        static_tol, edges, linearize, demosaic, black_frame, engine, threads, batch, print_kernel, list_kernels,
+        quiet, debug):
     """Temporal pre-filtering: resample a high-speed stream to RATE with an
     overlapping kernel of any shape, each input frame weighted by the kernel
     integrated over its exposure window."""
@@ -321,8 +302,7 @@ def cli(input_, output, format_, input_format, rate, kernel, display, phase, ori
     o = Options(input=input_, output=output, format=format_, input_format=input_format, rate=0.0, kernel=kernel,
                 display=display, phase=phase, origin=_origin(origin), dtype=dtype, accumulate=accumulate,
                 drop_taps=drop_taps, static_tol=st, edges=edges, linearize=linearize, demosaic=demosaic,
-                black_frame=black_frame, engine=engine, threads=threads, quiet=quiet, batch=batch,
-                pin=pin)
+                black_frame=black_frame, engine=engine, threads=threads, quiet=quiet, batch=batch)
     if print_kernel:
         return show_kernel(o)
     if rate is None:

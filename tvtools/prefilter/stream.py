@@ -30,7 +30,6 @@ import threading
 import time
 import weakref
 from collections import OrderedDict, deque
-from collections.abc import Iterable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -92,11 +91,9 @@ class _Worker:
     Prefilter: it holds it weakly, so one dropped without finish() or close() is collected and its finalizer
     stops the thread, where the executor's thread lived on, holding the ring."""
 
-    def __init__(self, compute: weakref.WeakMethod, batch: int = 1, cpus: frozenset[int] | None = None):
+    def __init__(self, compute: weakref.WeakMethod, batch: int = 1):
         self._compute = compute  # weak: a Prefilter dropped unfinished is collected, and its finalizer stops us
         self.batch = batch
-        self.cpus = cpus  # the CPUs the thread is confined to (None: wherever the scheduler puts it)
-        self.tid: int | None = None  # the thread's OS id, once started
         self._cv = threading.Condition()
         self._waiting: deque[_Job] = deque()  # submitted, not yet taken
         self._stop = False
@@ -118,13 +115,6 @@ class _Worker:
                     self._cv.wait()
 
     def _run(self) -> None:
-        self.tid = threading.get_native_id()
-        if self.cpus is not None:
-            # before the first kernel: the OpenMP threads this thread starts inherit its mask
-            from tvtools.affinity import pin_this_thread
-
-            if not pin_this_thread(self.cpus):
-                self.cpus = None
         while True:
             with self._cv:
                 while not self._waiting and not self._stop:
@@ -275,13 +265,6 @@ class Prefilter:
         taps are in. 1: one at a time. Not used when integer input is blended
         in linear light (a LUT) or with static tiles, and lowered when the
         larger ring it needs would pass 512 MiB.
-    worker_cpus : iterable of int, optional
-        Asynchronous mode: confine the worker thread (and the Numba/OpenMP
-        threads it starts) to these CPUs (``sched_setaffinity``; ignored
-        where the OS has none). With the caller's reading thread pinned to
-        another CPU (:func:`tvtools.affinity.reader_worker_split`), a
-        producer piping frames in shares the reader's CPU and the kernels
-        keep theirs (docs/PREFILTER.md, "Placement"). Default: not pinned.
     """
 
     def __init__(self, header: StreamHeader, rate: float, kernel: str | Kernel = "mitchell", *,
@@ -290,8 +273,7 @@ class Prefilter:
                  static_tol: float | str | None = None, edges: str = "drop", linearize: str = "auto",
                  black_frame: np.ndarray | None = None, demosaic: bool = False, engine: str = "numba",
                  tile: tuple[int, int] = (16, 256), band_rows: int = 64, min_coverage: float = 0.05,
-                 asynchronous: bool = False, sink=None, batch: int = MAX_BATCH,
-                 worker_cpus: Iterable[int] | None = None):
+                 asynchronous: bool = False, sink=None, batch: int = MAX_BATCH):
         if not (isinstance(rate, (int, float)) and math.isfinite(rate) and rate > 0):
             raise UserError(f"the output rate must be a positive number of frames/s, got {rate!r}")
         for name, v, allowed in (("edges", edges, EDGES), ("accumulate", accumulate, ACCUMULATE),
@@ -300,9 +282,6 @@ class Prefilter:
                 raise UserError(f"{name} must be one of {', '.join(allowed)}, got {v!r}")
         if not (isinstance(batch, int) and 1 <= batch <= MAX_BATCH):
             raise UserError(f"batch must be an integer from 1 to {MAX_BATCH}, got {batch!r}")
-        worker_cpus = None if worker_cpus is None else frozenset(int(c) for c in worker_cpus)
-        if worker_cpus is not None and not worker_cpus:
-            raise UserError("worker_cpus must name at least one CPU")
         if not (0 <= drop_taps < 1):
             raise UserError(f"drop_taps must be in [0, 1), got {drop_taps!r}")
         self.in_header = header
@@ -407,10 +386,8 @@ class Prefilter:
         self._nk = None
         self._worker = None
         if asynchronous and not self.static:
-            self._worker = _Worker(weakref.WeakMethod(self._work),
-                                   cpus=worker_cpus)
+            self._worker = _Worker(weakref.WeakMethod(self._work))
             weakref.finalize(self, self._worker.close)  # dropped without finish() or close(): the thread stops
-        self._placed = self._worker  # kept after close(): where the worker ran (worker_cpus)
         self._jobs: deque[_Job] = deque()  # submitted, not yet collected, in order
         self.batch = 1
         self._max_jobs = _MAX_JOBS
@@ -942,17 +919,6 @@ class Prefilter:
             self._ready = []
             self.close()
         return self._deliver(out)
-
-    @property
-    def worker_cpus(self) -> frozenset[int] | None:
-        """The CPUs the worker thread is confined to (asynchronous mode with ``worker_cpus``), or None: not
-        asked, not asynchronous, or the OS refused the mask."""
-        return self._placed.cpus if self._placed is not None else None
-
-    @property
-    def worker_tid(self) -> int | None:
-        """The worker thread's OS thread id once it has started (asynchronous mode), else None."""
-        return self._placed.tid if self._placed is not None else None
 
     def drain(self) -> list[Frame]:
         """The outputs already being computed (asynchronous mode), without
