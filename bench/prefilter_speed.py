@@ -15,10 +15,16 @@ the last columns; the load average printed before and after):
 * raw pipe: a writer process os.write()s the frame bytes into a 1 MiB pipe,
   a reader readinto()s them (what ``cat`` does): the ceiling of any tool
   that reads frames through a pipe.
-* the raw pipe and tv-prefilter end to end (default options) in three
-  interleaved rounds, each row the median run (the VM drifts by up to 1.4x
-  within minutes; the rounds are printed after the table); the other
-  variants one run each.
+* raw pipe into a ring: the same reader, each frame into the next of as
+  many buffers as tv-prefilter's ring has slots (69 at 1 MPixel): what a
+  filter that keeps its input frames must do. The kernel then copies into
+  memory last written 69 frames ago, not into one buffer that stays in
+  cache, which costs the pipe a quarter or more of its speed here
+  (docs/PREFILTER.md, section 6).
+* the raw pipe, into one buffer and into a ring, and tv-prefilter end to
+  end (default options) in five interleaved rounds, each row the median run
+  (the VM drifts by up to 1.4x within minutes; the rounds are printed after
+  the table); the other variants one run each.
 * tv-prefilter end to end: a writer process emits the native .tvf stream
   (with per-frame metadata) into ``tv-prefilter --rate 60 --kernel
   mitchell``, output to /dev/null; rate from its own first-frame-to-last-
@@ -93,10 +99,10 @@ def role_write(fmt: str, n: int, w: int, h: int) -> None:
             wr.write(Frame(frames[i % 16], FrameMeta.regular(i, FPS)))
 
 
-def role_read_raw(w: int, h: int) -> None:
+def role_read_raw(w: int, h: int, slots: int = 1) -> None:
     from _pipe import read_raw_frames
 
-    count, t_first = read_raw_frames(w * h)
+    count, t_first = read_raw_frames(w * h, slots=slots)
     print(count, time.perf_counter() - t_first)
 
 
@@ -112,10 +118,23 @@ def _wait_cpu(p: subprocess.Popen) -> float:
     return ru.ru_utime + ru.ru_stime
 
 
-def bench_raw_pipe(n, w, h) -> tuple[float, float]:
-    """(input frames/s, the reader's CPU ms per frame)."""
+def ring_slots(w: int, h: int) -> int:
+    """Ring slots tv-prefilter keeps for this stream (its default --batch 1): the frames a temporal filter holds."""
+    from tvtools.frames import StreamHeader
+    from tvtools.prefilter import Prefilter
+
+    pf = Prefilter(StreamHeader(width=w, height=h, dtype="uint8", fps=FPS), RATE, "mitchell", asynchronous=True,
+                   batch=1)
+    pf.input_buffer()
+    return pf.stats.ring_slots
+
+
+def bench_raw_pipe(n, w, h, slots: int = 1) -> tuple[float, float]:
+    """(input frames/s, the reader's CPU ms per frame); ``slots`` > 1: the reader cycles through that many
+    buffers (a ring) instead of reading every frame into one."""
     wp = writer("raw", n, w, h)
-    r = subprocess.Popen([sys.executable, ME, "--role", "read", "--size", f"{w}x{h}"], stdin=wp.stdout,
+    r = subprocess.Popen([sys.executable, ME, "--role", "read", "--size", f"{w}x{h}", "--slots", str(slots)],
+                         stdin=wp.stdout,
                          stdout=subprocess.PIPE, text=True)
     wp.stdout.close()
     text = r.stdout.read()
@@ -342,6 +361,7 @@ def main() -> None:
     ap.add_argument("--threads", type=int, default=1, help=argparse.SUPPRESS)
     ap.add_argument("--zero-copy", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--async-batch", type=int, default=None, help=argparse.SUPPRESS)
+    ap.add_argument("--slots", type=int, default=1, help=argparse.SUPPRESS)
     ap.add_argument("--fmt", default="tvf")
     ap.add_argument("--size", default="1024x1000")
     ap.add_argument("--frames", type=int, default=1500, help="input frames per end-to-end run (1 MPixel)")
@@ -353,7 +373,7 @@ def main() -> None:
     if a.role == "write":
         return role_write(a.fmt, a.frames, w, h)
     if a.role == "read":
-        return role_read_raw(w, h)
+        return role_read_raw(w, h, a.slots)
     from tvtools.prefilter.vectors import wide_vectors
 
     on = wide_vectors()  # as tv-prefilter does: before numba loads (TVTOOLS_WIDE_VECTORS=0: 256-bit)
@@ -377,12 +397,16 @@ def main() -> None:
     print(f"{'size':10} {'path':48} {'input fps':>10} {'CPU ms/fr':>10} {'vs pipe':>8} {'vs ffmpeg':>10}")
     for (W, H), n_e2e in (((1024, 1000), n), ((256, 240), 4 * n)):
         size = f"{H}x{W}"
-        # this VM's speed drifts by up to 1.4x within minutes: the raw pipe and the default end to end alternate
-        # for three rounds, and their rows are the median run of each (the other variants: one run each)
-        rounds = [(bench_raw_pipe(n_e2e, W, H), bench_prefilter_pipe(n_e2e, W, H)) for _ in range(1 if a.quick else 3)]
+        # this VM's speed drifts by up to 1.4x within minutes: the raw pipe (into one buffer, and into a ring of
+        # tv-prefilter's size) and the default end to end alternate for five rounds, and their rows are the
+        # median run of each (the other variants: one run each)
+        slots = ring_slots(W, H)
+        rounds = [(bench_raw_pipe(n_e2e, W, H), bench_raw_pipe(n_e2e, W, H, slots), bench_prefilter_pipe(n_e2e, W, H))
+                  for _ in range(1 if a.quick else 5)]
         pipe, pipe_cpu = sorted(r[0] for r in rounds)[len(rounds) // 2]
-        steady, steady_cpu, wall, wall_cpu = sorted(r[1] for r in rounds)[len(rounds) // 2]
-        ROUNDS[size] = [(r[0][0], r[1][0]) for r in rounds]
+        ringed, ringed_cpu = sorted(r[1] for r in rounds)[len(rounds) // 2]
+        steady, steady_cpu, wall, wall_cpu = sorted(r[2] for r in rounds)[len(rounds) // 2]
+        ROUNDS[size] = [(r[0][0], r[1][0], r[2][0]) for r in rounds]
         steady2, steady2_cpu, _, _ = bench_prefilter_pipe(n_e2e, W, H, ("--threads", "2"))
         steady_b8, steady_b8_cpu, _, _ = bench_prefilter_pipe(n_e2e, W, H, ("--batch", "8"))
         steady_n, steady_n_cpu, _, _ = bench_prefilter_pipe(n_e2e, W, H, wide=False)
@@ -398,6 +422,7 @@ def main() -> None:
         api_b4t2, api_b4t2_cpu = bench_api_child(n_e2e, W, H, zero_copy=True, threads=2, batch=4)
         STAGE_REF[size] = (pipe_cpu, api_zero_cpu)
         rows = [("raw pipe (1 MiB), os.write -> readinto", pipe, pipe_cpu),
+                (f"raw pipe into a ring of {slots} buffers in turn", ringed, ringed_cpu),
                 ("tv-prefilter end to end (steady state)", steady, steady_cpu),
                 ("tv-prefilter end to end (wall, with start-up)", wall, wall_cpu),
                 ("tv-prefilter end to end, --threads 2", steady2, steady2_cpu),
@@ -419,8 +444,8 @@ def main() -> None:
         sys.stdout.flush()
     print(f"# load average at the end: {' '.join(f'{v:.1f}' for v in os.getloadavg())}")
     for size, rr in ROUNDS.items():
-        print(f"# {size} raw pipe / tv-prefilter end to end per round (the rows: the median run of each): "
-              + ", ".join(f"{p:.0f} / {e:.0f} ({100 * e / p:.0f}%)" for p, e in rr))
+        print(f"# {size} raw pipe / into a ring / tv-prefilter end to end per round (the rows: the median run of "
+              "each): " + ", ".join(f"{p:.0f} / {q:.0f} / {e:.0f} ({100 * e / p:.0f}%)" for p, q, e in rr))
     print("\n# CPU ms per input frame by stage (same run): the raw pipe's reader; tv-prefilter end to end, its "
           "reading thread (read into the ring, bookkeeping) and its worker thread (kernel on frames fresh from the "
           "pipe, and writing the output); the kernel alone through the API on ring slots that stay in cache")
