@@ -13,13 +13,14 @@ work costs when wall-clock says mostly how loaded the machine was; ratios in
 the last columns; the load average printed before and after):
 
 * raw pipe: a writer process os.write()s the frame bytes into a 1 MiB pipe,
-  a reader readinto()s them (what ``cat`` does): the ceiling of any tool
-  that reads frames through a pipe.
+  a reader readinto()s them (what ``cat`` does): the ceiling the goal
+  names, for a tool that reads the pipe itself (one that first splices it
+  into a pipe of its own ran faster still: docs/PREFILTER.md, section 6).
 * raw pipe into a ring: the same reader, each frame into the next of as
   many buffers as tv-prefilter's ring has slots (69 at 1 MPixel): what a
   filter that keeps its input frames must do. The kernel then copies into
   memory last written 69 frames ago, not into one buffer that stays in
-  cache, which costs the pipe a quarter or more of its speed here
+  cache, which cost the pipe a quarter to a half of its speed here
   (docs/PREFILTER.md, section 6).
 * the raw pipe, into one buffer and into a ring, and tv-prefilter end to
   end (default options) in five interleaved rounds, each row the median run
