@@ -7,7 +7,7 @@ import time
 
 
 def read_raw_frames(nbytes: int, big_pipe: bool = True, slots: int = 1) -> tuple[int, float | None]:
-    """Read stdin in frames of ``nbytes`` with readinto into one buffer until EOF.
+    """Read stdin in frames of ``nbytes`` with readinto into one buffer (or ``slots`` in turn) until EOF.
 
     Returns (whole frames read, perf_counter time of the first one or None). ``big_pipe`` enlarges the
     pipe first, as tvtools' own readers do (tvtools.frames.streams.enlarge_pipe). ``slots`` > 1: each frame

@@ -135,8 +135,7 @@ def bench_raw_pipe(n, w, h, slots: int = 1) -> tuple[float, float]:
     buffers (a ring) instead of reading every frame into one."""
     wp = writer("raw", n, w, h)
     r = subprocess.Popen([sys.executable, ME, "--role", "read", "--size", f"{w}x{h}", "--slots", str(slots)],
-                         stdin=wp.stdout,
-                         stdout=subprocess.PIPE, text=True)
+                         stdin=wp.stdout, stdout=subprocess.PIPE, text=True)
     wp.stdout.close()
     text = r.stdout.read()
     cpu = _wait_cpu(r)
