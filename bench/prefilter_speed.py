@@ -46,6 +46,17 @@ the last columns; the load average printed before and after):
 * with 512-bit vectors (``tvtools.prefilter.vectors``, what tv-prefilter
   does by default on AVX-512 hosts) and, in the same run, without them
   (``TVTOOLS_WIDE_VECTORS=0``: the 256-bit build LLVM picks by default).
+* with stdin read through a private pipe (``splice``, then ``readv``: what
+  tvtools' readers do with a pipe, ``tvtools.frames.streams``) and, one run,
+  directly (``TVTOOLS_PIPE_STAGE=0``). The raw-pipe rows read directly, as
+  ``cat`` does: the goal's ceiling.
+
+Then the CPU bound of the median rounds: the writer's CPU ms per frame in its frame loop (no start-up) plus
+the reader's (tv-prefilter: all its threads from its first input frame), the rate the machine's cores
+allow over that sum with every core busy, and how close each run came to it. A run far below its bound
+lost its time to waiting (the writer and the reader of a pipe take turns under its lock), one near it to
+the CPU its processes need; the line under the table says how much CPU a frame 80 % of the raw pipe
+leaves to writer and tool together.
 
 Then the time to the first output frame (process start to first frame on
 stdout; Numba cache warm and cold), the static-tile skip on the
@@ -80,36 +91,56 @@ def make_frames(w: int, h: int) -> list[np.ndarray]:
     return [np.ascontiguousarray(np.broadcast_to(r, (h, w))) for r in rows]
 
 
-def role_write(fmt: str, n: int, w: int, h: int) -> None:
+def role_write(fmt: str, n: int, w: int, h: int, report_cpu: bool = False) -> None:
+    """Write ``n`` frames to stdout; ``report_cpu``: then the CPU ms per frame of the writing loop (no start-up)
+    on stderr."""
     frames = make_frames(w, h)
     if fmt == "raw":
         from tvtools.frames.streams import enlarge_pipe
 
         enlarge_pipe(1)
         fd = sys.stdout.fileno()
+        c0 = time.process_time()
         for i in range(n):
             v = memoryview(frames[i % 16]).cast("B")
             while v:
                 v = v[os.write(fd, v):]
-        return
-    from tvtools.frames import Frame, FrameMeta, StreamHeader, open_writer
+    else:
+        from tvtools.frames import Frame, FrameMeta, StreamHeader, open_writer
 
-    hd = StreamHeader(width=w, height=h, dtype="uint8", fps=FPS)
-    with open_writer("-", hd) as wr:
-        for i in range(n):
-            wr.write(Frame(frames[i % 16], FrameMeta.regular(i, FPS)))
+        hd = StreamHeader(width=w, height=h, dtype="uint8", fps=FPS)
+        with open_writer("-", hd) as wr:
+            metas = [FrameMeta.regular(i, FPS) for i in range(n)]
+            c0 = time.process_time()
+            for i in range(n):
+                wr.write(Frame(frames[i % 16], metas[i]))
+    if report_cpu:
+        print(f"writer-cpu {1e3 * (time.process_time() - c0) / n:.4f}", file=sys.stderr)
 
 
 def role_read_raw(w: int, h: int, slots: int = 1) -> None:
     from _pipe import read_raw_frames
 
+    c0 = time.process_time()  # before the first frame the reader only waits: this is the reading loop's CPU
     count, t_first = read_raw_frames(w * h, slots=slots)
-    print(count, time.perf_counter() - t_first)
+    print(count, time.perf_counter() - t_first, time.process_time() - c0)
 
 
-def writer(fmt, n, w, h):
+def writer(fmt, n, w, h, cpu: bool = False):
+    """The writer process; ``cpu``: its stderr is a pipe, for :func:`writer_cpu`."""
     return subprocess.Popen([sys.executable, ME, "--role", "write", "--fmt", fmt, "--frames", str(n),
-                             "--size", f"{w}x{h}"], stdout=subprocess.PIPE)
+                             "--size", f"{w}x{h}", *(["--report-cpu"] if cpu else [])], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE if cpu else None, text=cpu)
+
+
+def writer_cpu(wp: subprocess.Popen) -> float:
+    """Wait for a ``writer(..., cpu=True)``; the CPU ms per frame of its writing loop."""
+    err = wp.stderr.read()
+    wp.wait()
+    m = re.search(r"writer-cpu ([\d.]+)", err)
+    if not m:
+        raise SystemExit(f"writer: {err}")
+    return float(m.group(1))
 
 
 def _wait_cpu(p: subprocess.Popen) -> float:
@@ -130,18 +161,19 @@ def ring_slots(w: int, h: int) -> int:
     return pf.stats.ring_slots
 
 
-def bench_raw_pipe(n, w, h, slots: int = 1) -> tuple[float, float]:
-    """(input frames/s, the reader's CPU ms per frame); ``slots`` > 1: the reader cycles through that many
-    buffers (a ring) instead of reading every frame into one."""
-    wp = writer("raw", n, w, h)
+def bench_raw_pipe(n, w, h, slots: int = 1) -> tuple[float, float, float, float]:
+    """(input frames/s, the reader's CPU ms per frame, the writer's and the reader's CPU ms per frame in their
+    frame loops); ``slots`` > 1: the reader cycles through that many buffers (a ring) instead of reading
+    every frame into one."""
+    wp = writer("raw", n, w, h, cpu=True)
     r = subprocess.Popen([sys.executable, ME, "--role", "read", "--size", f"{w}x{h}", "--slots", str(slots)],
                          stdin=wp.stdout, stdout=subprocess.PIPE, text=True)
     wp.stdout.close()
     text = r.stdout.read()
     cpu = _wait_cpu(r)
-    wp.wait()
-    count, elapsed = text.split()
-    return (int(count) - 1) / float(elapsed), 1e3 * cpu / n
+    wcpu = writer_cpu(wp)
+    count, elapsed, loop_cpu = text.split()
+    return (int(count) - 1) / float(elapsed), 1e3 * cpu / n, wcpu, 1e3 * float(loop_cpu) / n
 
 
 def tool(name: str) -> list[str]:
@@ -150,41 +182,47 @@ def tool(name: str) -> list[str]:
     return [sys.executable, "-m", module]
 
 
-def _env(wide: bool) -> dict:
-    """The environment of a child: 512-bit vectors (the default where the CPU has them) or not."""
-    env = {k: v for k, v in os.environ.items() if k not in ("NUMBA_CPU_FEATURES", "TVTOOLS_WIDE_VECTORS")}
+def _env(wide: bool, staged: bool = True) -> dict:
+    """The environment of a child: 512-bit vectors (the default where the CPU has them) or not; stdin read
+    through a private pipe (the default: tvtools.frames.streams) or directly."""
+    env = {k: v for k, v in os.environ.items()
+           if k not in ("NUMBA_CPU_FEATURES", "TVTOOLS_WIDE_VECTORS", "TVTOOLS_PIPE_STAGE")}
     if not wide:
         env["TVTOOLS_WIDE_VECTORS"] = "0"
+    if not staged:
+        env["TVTOOLS_PIPE_STAGE"] = "0"
     return env
 
 
 ROUNDS: dict[str, list[tuple[float, float]]] = {}  # size -> (raw pipe, tv-prefilter) input frames/s per round
 STAGES: dict[str, tuple[float, float]] = {}  # size -> tv-prefilter's (reading thread, worker) CPU ms per input frame
+BOUNDS: dict[str, list[tuple[str, float, float, float]]] = {}  # size -> (path, input fps, writer, reader CPU ms/fr)
 
 
-def bench_prefilter_pipe(n, w, h, extra=(), wide=True) -> tuple[float, float, float, float]:
+def bench_prefilter_pipe(n, w, h, extra=(), wide=True, staged=True) -> tuple[float, float, float, float, float]:
     """(steady-state input frames/s and CPU ms per input frame from tv-prefilter's summary (first input
-    frame to the end, all its threads), wall-clock input frames/s, CPU ms per input frame with start-up).
-    The summary's split (reading thread, worker thread) of the default run goes to ``STAGES``."""
-    wp = writer("tvf", n, w, h)
+    frame to the end, all its threads), wall-clock input frames/s, CPU ms per input frame with start-up,
+    the writer's CPU ms per frame in its loop). The summary's split (reading thread, worker thread) of the
+    default run goes to ``STAGES``."""
+    wp = writer("tvf", n, w, h, cpu=True)
     t0 = time.perf_counter()
     with open(os.devnull, "wb") as null:
         p = subprocess.Popen([*tool("tv-prefilter"), "--rate", str(RATE), "--kernel", "mitchell", *extra],
-                             stdin=wp.stdout, stdout=null, stderr=subprocess.PIPE, text=True, env=_env(wide))
+                             stdin=wp.stdout, stdout=null, stderr=subprocess.PIPE, text=True, env=_env(wide, staged))
         wp.stdout.close()
         err = p.stderr.read()
         cpu = _wait_cpu(p)
     wall = time.perf_counter() - t0
-    wp.wait()
+    wcpu = writer_cpu(wp)
     if p.returncode:
         raise SystemExit(err)
     m = re.search(r"(\d+) frames in, (\d+) out.*?; ([\d.]+) s, (\d+) input frames/s, ([\d.]+) ms CPU", err)
     if not m or int(m.group(1)) != n:
         raise SystemExit(f"unexpected tv-prefilter summary: {err}")
     st = re.search(r"\(reading thread ([\d.]+), worker ([\d.]+)\)", err)
-    if st and not extra and wide:
+    if st and not extra and wide and staged:
         STAGES.setdefault(f"{h}x{w}", (float(st.group(1)), float(st.group(2))))
-    return float(m.group(4)), float(m.group(5)), n / wall, 1e3 * cpu / n
+    return float(m.group(4)), float(m.group(5)), n / wall, 1e3 * cpu / n, wcpu
 
 
 def mitchell_weights(ratio: float, taps: int = 33) -> list[float]:
@@ -362,6 +400,7 @@ def main() -> None:
     ap.add_argument("--zero-copy", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--async-batch", type=int, default=None, help=argparse.SUPPRESS)
     ap.add_argument("--slots", type=int, default=1, help=argparse.SUPPRESS)
+    ap.add_argument("--report-cpu", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--fmt", default="tvf")
     ap.add_argument("--size", default="1024x1000")
     ap.add_argument("--frames", type=int, default=1500, help="input frames per end-to-end run (1 MPixel)")
@@ -371,7 +410,7 @@ def main() -> None:
     a = ap.parse_args()
     w, h = (int(v) for v in a.size.split("x"))
     if a.role == "write":
-        return role_write(a.fmt, a.frames, w, h)
+        return role_write(a.fmt, a.frames, w, h, a.report_cpu)
     if a.role == "read":
         return role_read_raw(w, h, a.slots)
     from tvtools.prefilter.vectors import wide_vectors
@@ -403,13 +442,17 @@ def main() -> None:
         slots = ring_slots(W, H)
         rounds = [(bench_raw_pipe(n_e2e, W, H), bench_raw_pipe(n_e2e, W, H, slots), bench_prefilter_pipe(n_e2e, W, H))
                   for _ in range(1 if a.quick else 5)]
-        pipe, pipe_cpu = sorted(r[0] for r in rounds)[len(rounds) // 2]
-        ringed, ringed_cpu = sorted(r[1] for r in rounds)[len(rounds) // 2]
-        steady, steady_cpu, wall, wall_cpu = sorted(r[2] for r in rounds)[len(rounds) // 2]
+        pipe, pipe_cpu, pipe_wcpu, pipe_rcpu = sorted(r[0] for r in rounds)[len(rounds) // 2]
+        ringed, ringed_cpu, ringed_wcpu, ringed_rcpu = sorted(r[1] for r in rounds)[len(rounds) // 2]
+        steady, steady_cpu, wall, wall_cpu, steady_wcpu = sorted(r[2] for r in rounds)[len(rounds) // 2]
         ROUNDS[size] = [(r[0][0], r[1][0], r[2][0]) for r in rounds]
-        steady2, steady2_cpu, _, _ = bench_prefilter_pipe(n_e2e, W, H, ("--threads", "2"))
-        steady_b8, steady_b8_cpu, _, _ = bench_prefilter_pipe(n_e2e, W, H, ("--batch", "8"))
-        steady_n, steady_n_cpu, _, _ = bench_prefilter_pipe(n_e2e, W, H, wide=False)
+        BOUNDS[size] = [("raw pipe", pipe, pipe_wcpu, pipe_rcpu), ("raw pipe into the ring", ringed, ringed_wcpu,
+                                                                    ringed_rcpu),
+                        ("tv-prefilter end to end", steady, steady_wcpu, steady_cpu)]
+        steady2, steady2_cpu, *_ = bench_prefilter_pipe(n_e2e, W, H, ("--threads", "2"))
+        steady_b8, steady_b8_cpu, *_ = bench_prefilter_pipe(n_e2e, W, H, ("--batch", "8"))
+        steady_n, steady_n_cpu, *_ = bench_prefilter_pipe(n_e2e, W, H, wide=False)
+        steady_d, steady_d_cpu, *_ = bench_prefilter_pipe(n_e2e, W, H, staged=False)
         ffr, fouts = bench_ffmpeg(nf if W > 300 else 4 * nf, W, H)
         api_copy, api_copy_cpu = bench_api_child(n_e2e, W, H, zero_copy=False)
         api_zero, api_zero_cpu = bench_api_child(n_e2e, W, H, zero_copy=True)
@@ -428,6 +471,7 @@ def main() -> None:
                 ("tv-prefilter end to end, --threads 2", steady2, steady2_cpu),
                 ("tv-prefilter end to end, --batch 8", steady_b8, steady_b8_cpu),
                 ("tv-prefilter end to end, 256-bit vectors", steady_n, steady_n_cpu),
+                ("tv-prefilter end to end, stdin not staged", steady_d, steady_d_cpu),
                 (f"ffmpeg tmix=frames=33 + fps=60 ({fouts} out)", ffr, float("nan")),
                 ("Prefilter.push, frames copied in (1 thread)", api_copy, api_copy_cpu),
                 ("Prefilter.push, in the ring (1 thread)", api_zero, api_zero_cpu),
@@ -452,6 +496,22 @@ def main() -> None:
     print(f"{'size':10} {'raw reader':>10} {'tv read thr':>12} {'tv worker':>10} {'API kernel':>11}")
     for size, (rd, wk) in STAGES.items():
         print(f"{size:10} {STAGE_REF[size][0]:10.3f} {rd:12.3f} {wk:10.3f} {STAGE_REF[size][1]:11.3f}")
+
+    cores = len(os.sched_getaffinity(0))
+    print(f"\n# the CPU bound (same run, the median rounds): the writer's CPU ms per frame in its loop plus the "
+          f"reader's (tv-prefilter: all its threads, from its first input frame); {cores} cores over that sum is "
+          "the rate with every core busy, and the last column how close each run came to it")
+    print(f"{'size':10} {'path':26} {'input fps':>10} {'writer':>7} {'reader':>7} {'sum':>6} {'CPU bound':>10} "
+          f"{'of bound':>9}")
+    for size, rows in BOUNDS.items():
+        for name, fps, wc, rc in rows:
+            bound = 1e3 * cores / (wc + rc)
+            print(f"{size:10} {name:26} {fps:10.0f} {wc:7.3f} {rc:7.3f} {wc + rc:6.3f} {bound:10.0f} "
+                  f"{100 * fps / bound:8.0f}%")
+        pipe, ours = rows[0][1], rows[2]
+        need = 1e3 * cores / (0.8 * pipe)
+        print(f"# {size}: 80 % of the raw pipe is {0.8 * pipe:.0f} input frames/s, which leaves {need:.3f} ms of CPU a "
+              f"frame for writer and tool together with every core busy; here they took {ours[2] + ours[3]:.3f}")
 
     print("\n# time to the first output frame (process start -> first frame on stdout; 34 input frames needed)")
     with tempfile.TemporaryDirectory() as d:

@@ -247,8 +247,10 @@ def test_abort_leaves_frames_and_reports_truncation(tmp_path):
 
 # -- pipes: the reader's one system call a frame, the writer's one writev a record ----------------------------
 
-def _pipe_reader(rfd: int):
-    src = ByteSource(io.FileIO(rfd, "rb", closefd=True), "pipe", owns=True)
+def _pipe_reader(rfd: int, stage: bool = False):
+    """A native reader of pipe ``rfd``; ``stage``: through a private pipe (``_PipeStage``), as stdin is read."""
+    src = ByteSource(io.FileIO(rfd, "rb", closefd=True), "pipe", owns=True, pipe_stage=stage)
+    assert (src._stage is not None) == stage, "splice is not available here"
     return Reader(Input(name="pipe", stream=src))
 
 
@@ -301,12 +303,14 @@ def _untagged_stream(n=4, h=5, w=7):
     return buf.getvalue()
 
 
+@pytest.mark.parametrize("stage", [False, True], ids=["direct", "staged"])
 @settings(max_examples=60, deadline=5000, suppress_health_check=[HealthCheck.too_slow])
 @given(st.data())
-def test_a_pipe_cut_anywhere_into_any_pieces_gives_the_frames_or_a_clean_error(data):
+def test_a_pipe_cut_anywhere_into_any_pieces_gives_the_frames_or_a_clean_error(stage, data):
     """Through a real pipe, the reader's read-ahead (each frame's samples and the next record's header in one
     readv) must give exactly the frames of the documented layout, however the writer's bytes are split, and
-    for a stream cut short every whole frame before the cut, then a clean error."""
+    for a stream cut short every whole frame before the cut, then a clean error; read directly or through
+    the private pipe stdin is read through (splice, then readv)."""
     raw = data.draw(st.sampled_from([_untagged_stream(), _valid_stream()[0]]))
     cut = data.draw(st.one_of(st.just(len(raw)), st.integers(0, len(raw))))
     body = raw[:cut]
@@ -324,7 +328,7 @@ def test_a_pipe_cut_anywhere_into_any_pieces_gives_the_frames_or_a_clean_error(d
     feeder = _feed(w, chunks, pause=data.draw(st.sampled_from([0.0, 0.001])))  # with pauses reads come short
     got, err = [], None
     try:
-        reader = _pipe_reader(r)
+        reader = _pipe_reader(r, stage)
         for f in reader:
             got.append((f.data.copy(), f.meta))
     except UserError as exc:
@@ -341,9 +345,11 @@ def test_a_pipe_cut_anywhere_into_any_pieces_gives_the_frames_or_a_clean_error(d
         assert np.array_equal(a, b) and m.to_dict() == {**mb}
 
 
-def test_a_live_pipe_gives_each_frame_without_waiting_for_the_next():
+@pytest.mark.parametrize("stage", [False, True], ids=["direct", "staged"])
+def test_a_live_pipe_gives_each_frame_without_waiting_for_the_next(stage):
     """The read-ahead must not hold a frame back until the next record starts: a camera pipe that has sent
-    one frame and then nothing gets that frame read at once."""
+    one frame and then nothing gets that frame read at once (also through the private pipe, whose splice
+    takes what the pipe holds and must not wait to fill our pipe)."""
     import threading
 
     raw = _untagged_stream(n=2)
@@ -355,7 +361,7 @@ def test_a_live_pipe_gives_each_frame_without_waiting_for_the_next():
     out = {}
 
     def read_two():
-        reader = _pipe_reader(r)
+        reader = _pipe_reader(r, stage)
         out["a"] = reader.read().data.copy()
         out["b"] = reader.read().data.copy()
         out["end"] = reader.read()
@@ -374,6 +380,52 @@ def test_a_live_pipe_gives_each_frame_without_waiting_for_the_next():
     os.close(w)
     t.join(5)
     assert np.array_equal(out["b"], want[1]) and out["end"] is None
+
+
+def test_a_staged_non_blocking_pipe_waits_for_data_instead_of_ending():
+    """A parent may hand us a non-blocking stdin: the stage's splice then refuses (EAGAIN) while the pipe is
+    empty, which must mean wait, not end of stream. A writer that pauses between small pieces of a stream
+    must still give every frame, byte for byte."""
+    raw = _untagged_stream(n=5)
+    _, want, _ = independent_read(raw)
+    r, w = os.pipe()
+    os.set_blocking(r, False)
+    feeder = _feed(w, [raw[i:i + 37] for i in range(0, len(raw), 37)], pause=0.002)
+    try:
+        got = [f.data.copy() for f in _pipe_reader(r, stage=True)]
+    finally:
+        feeder.join(10)
+    assert len(got) == len(want) and all(np.array_equal(a, b) for a, b in zip(got, want, strict=True))
+
+
+STDIN_STAGE = """
+import sys
+from tvtools.frames import open_reader
+with open_reader("-") as r:
+    n = sum(int(f.data.sum()) for f in r)
+    print(n, r._src._stage is not None)
+"""
+
+
+@pytest.mark.parametrize("env, staged", [({}, True), ({"TVTOOLS_PIPE_STAGE": "0"}, False)])
+def test_stdin_from_a_pipe_is_staged_unless_turned_off(tmp_path, env, staged):
+    """``open_reader("-")`` on a pipe reads it through the private pipe (format detection's peek included),
+    and ``TVTOOLS_PIPE_STAGE=0`` reads it directly; either way every sample arrives (their sum, against
+    numpy's). From a file on stdin there is no stage."""
+    import subprocess
+    import sys
+
+    raw = _untagged_stream(n=6, h=300, w=400)  # 1.4 MB: more than one pipe-full
+    _, want, _ = independent_read(raw)
+    total = sum(int(f.sum()) for f in want)
+    e = {**os.environ, **env}
+    p = subprocess.run([sys.executable, "-c", STDIN_STAGE], input=raw, capture_output=True, env=e, check=True)
+    assert p.stdout.decode().split() == [str(total), str(staged)]
+    f = tmp_path / "s.tvf"
+    f.write_bytes(raw)
+    with open(f, "rb") as fh:
+        p = subprocess.run([sys.executable, "-c", STDIN_STAGE], stdin=fh, capture_output=True, env=e, check=True)
+    assert p.stdout.decode().split() == [str(total), "False"]
 
 
 WRITE_BIG = """

@@ -10,6 +10,13 @@ Pipes: Linux's default 64 KiB pipe buffer caps two Python processes at
 ~900 MPixel-frames/s; enlarging it with ``F_SETPIPE_SZ`` (up to
 ``/proc/sys/fs/pipe-max-size``, 1 MiB by default) roughly triples that, so
 both ends of our streams ask for it where the OS allows.
+
+A reader of a pipe first moves what the pipe holds into a private pipe of
+its own with ``splice`` (page references, no copy: ``_PipeStage``) and
+copies the samples out of that. The kernel holds a pipe's lock while either
+end copies, so a writer and a reader of one pipe take strict turns; staged,
+the writer refills the shared pipe while the reader copies (figures:
+docs/PREFILTER.md, section 6; ``TVTOOLS_PIPE_STAGE=0`` reads directly).
 """
 
 from __future__ import annotations
@@ -18,6 +25,7 @@ import io
 import os
 import stat
 import sys
+import weakref
 from typing import BinaryIO
 
 from .errors import TruncatedError, UserError
@@ -44,6 +52,79 @@ def enlarge_pipe(fd: int, size: int = PIPE_SIZE) -> int | None:
         return None
 
 
+class _PipeStage:
+    """Reads of a pipe through a private pipe: ``splice`` moves what the source holds (up to our pipe's
+    capacity) by page reference, then ``readv`` copies out of our pipe, which no other process touches.
+
+    Why: Linux holds a pipe's mutex while either end copies, so the producer's copy in and the reader's copy
+    out of a shared pipe never overlap, and with the pipe about a frame large the two processes alternate
+    (a 1 MPixel frame fills a 1 MiB pipe). The splice holds the shared pipe's lock for microseconds, and the
+    producer writes the next frame while we copy this one. Reads return as soon as the source has anything,
+    as a plain ``readv`` would (a live camera's frames are not held back). A writer that ``vmsplice``s
+    memory it later reuses would change what we read, as for any splicing reader (``pv``): not tvtools'
+    writers, which copy."""
+
+    def __init__(self, fd: int):
+        self.src = fd
+        self.r, self.w = os.pipe()
+        self._fin = weakref.finalize(self, _close_fds, self.r, self.w)  # a source dropped unclosed
+        self.cap = enlarge_pipe(self.w) or (64 << 10)
+        self.held = 0  # bytes in our pipe
+        self.eof = False
+
+    def readv(self, views) -> int:
+        """``os.readv(src, views)``, through our pipe: blocks until the source has data; 0 at its end."""
+        if not self.held:
+            if self.eof:
+                return 0
+            while True:
+                try:
+                    n = os.splice(self.src, self.w, self.cap)
+                    break
+                except InterruptedError:  # pragma: no cover - PEP 475 retries already
+                    continue
+                except BlockingIOError:  # a descriptor a parent made non-blocking: wait for data
+                    import select
+
+                    select.select([self.src], [], [])
+            if not n:
+                self.eof = True
+                return 0
+            self.held = n
+        r = os.readv(self.r, views)  # never blocks: our pipe holds `held` bytes
+        self.held -= r
+        return r
+
+    def close(self) -> None:
+        self._fin()
+
+
+def _close_fds(*fds: int) -> None:
+    for fd in fds:
+        try:
+            os.close(fd)
+        except OSError:  # pragma: no cover
+            pass
+
+
+def _stage_for(fd: int) -> _PipeStage | None:
+    """A stage for reading ``fd`` if it is a pipe and splice works here (``TVTOOLS_PIPE_STAGE=0``: never)."""
+    if os.environ.get("TVTOOLS_PIPE_STAGE", "1") == "0" or not hasattr(os, "splice"):
+        return None
+    try:
+        if not stat.S_ISFIFO(os.fstat(fd).st_mode):
+            return None
+        stage = _PipeStage(fd)
+    except OSError:
+        return None
+    try:  # a zero-length splice checks the pair is spliceable (seccomp, exotic kernels) without moving data
+        os.splice(fd, stage.w, 0)
+    except OSError:
+        stage.close()
+        return None
+    return stage
+
+
 def _advance(views: list[memoryview], n: int) -> list[memoryview]:
     """``views`` with their first ``n`` bytes taken off, the emptied ones dropped (what a short ``readv`` or
     ``writev`` of ``n`` bytes leaves to do)."""
@@ -65,16 +146,24 @@ def is_stdio(path) -> bool:
 class ByteSource:
     """A readable byte stream with a peekable prefix.
 
-    ``name`` is what error messages call it ("stdin" or the path).
+    ``name`` is what error messages call it ("stdin" or the path). ``pipe_stage``: if ``raw`` is a pipe,
+    read it through a private one (``_PipeStage``; what :meth:`open` does for stdin). Bytes the stage has
+    taken from the pipe and we have not yet read are gone with this source: a process reading the same pipe
+    after us starts further on (as after any buffered reader).
     """
 
-    def __init__(self, raw: BinaryIO, name: str, owns: bool):
+    def __init__(self, raw: BinaryIO, name: str, owns: bool, pipe_stage: bool = False):
         self._raw = raw
         self.name = name
         self._owns = owns
         self._prefix = b""
         self.offset = 0  # bytes consumed so far (for error messages)
         self.seekable_path: str | None = None
+        try:
+            self._fd = raw.fileno()
+        except (AttributeError, OSError, ValueError):
+            self._fd = None
+        self._stage = _stage_for(self._fd) if pipe_stage and self._fd is not None else None
 
     @classmethod
     def open(cls, path) -> ByteSource:
@@ -85,7 +174,7 @@ class ByteSource:
             enlarge_pipe(fd)
             # An unbuffered FileIO: readinto() goes straight to the kernel.
             raw = io.FileIO(fd, "rb", closefd=False)
-            return cls(raw, "stdin", owns=False)
+            return cls(raw, "stdin", owns=False, pipe_stage=True)
         try:
             raw = open(path, "rb", buffering=0)
         except FileNotFoundError:
@@ -102,7 +191,11 @@ class ByteSource:
         """Up to ``n`` bytes from the current position, not consumed
         (fewer only at end of stream)."""
         while len(self._prefix) < n:
-            chunk = self._raw.read(n - len(self._prefix))
+            if self._stage is not None:
+                buf = bytearray(n - len(self._prefix))
+                chunk = buf[: self._stage.readv([buf])]
+            else:
+                chunk = self._raw.read(n - len(self._prefix))
             if not chunk:
                 break
             self._prefix += chunk
@@ -126,7 +219,7 @@ class ByteSource:
         got = self._from_prefix(mv) if self._prefix else 0
         while got < need:
             try:
-                r = self._raw.readinto(mv[got:])
+                r = self._stage.readv([mv[got:]]) if self._stage is not None else self._raw.readinto(mv[got:])
             except InterruptedError:  # pragma: no cover - PEP 475 retries already
                 continue
             if not r:
@@ -139,14 +232,13 @@ class ByteSource:
         """:meth:`readinto_some` over several buffers in turn (``readv``: a frame's samples and the next
         record's header in one system call when the header is already in the pipe)."""
         rest = _advance([memoryview(b).cast("B") for b in bufs], 0)
-        try:
-            fd = self._raw.fileno()
-        except (AttributeError, OSError, ValueError):
-            fd = None
+        fd = self._fd
         got = 0
         while got < need and rest:
             if self._prefix:
                 r = self._from_prefix(rest[0])
+            elif self._stage is not None:
+                r = self._stage.readv(rest)
             elif fd is not None:
                 try:
                     r = os.readv(fd, rest)
@@ -203,6 +295,9 @@ class ByteSource:
         return not self.peek(1)
 
     def close(self) -> None:
+        if self._stage is not None:
+            self._stage.close()
+            self._stage = None
         if self._owns:
             self._raw.close()
 
