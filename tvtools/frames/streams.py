@@ -191,15 +191,16 @@ class ByteSource:
         """Up to ``n`` bytes from the current position, not consumed
         (fewer only at end of stream)."""
         while len(self._prefix) < n:
-            if self._stage is not None:
-                buf = bytearray(n - len(self._prefix))
-                chunk = buf[: self._stage.readv([buf])]
-            else:
-                chunk = self._raw.read(n - len(self._prefix))
-            if not chunk:
+            buf = bytearray(n - len(self._prefix))
+            got = self._read_some(memoryview(buf))
+            if not got:
                 break
-            self._prefix += chunk
+            self._prefix += buf[:got]
         return self._prefix[:n]
+
+    def _read_some(self, mv) -> int:
+        """One read from the stream (the stage, else the raw file) into ``mv``: what is there, 0 at EOF."""
+        return self._stage.readv([mv]) if self._stage is not None else (self._raw.readinto(mv) or 0)
 
     def readinto(self, buf) -> int:
         """Fill ``buf`` completely; returns bytes read (< len only at EOF)."""
@@ -219,7 +220,7 @@ class ByteSource:
         got = self._from_prefix(mv) if self._prefix else 0
         while got < need:
             try:
-                r = self._stage.readv([mv[got:]]) if self._stage is not None else self._raw.readinto(mv[got:])
+                r = self._read_some(mv[got:])
             except InterruptedError:  # pragma: no cover - PEP 475 retries already
                 continue
             if not r:
